@@ -1,0 +1,136 @@
+"""Shaft power and RPM of a fixed-pitch rotor as smooth functions of thrust.
+
+The staging recursion asks one question hundreds of thousands of times per design: "what shaft
+power (and RPM) does this rotor need to hover at thrust T?". Solving RPM by BEMT at every stage
+is exact but costs ~10 BEMT passes per stage. Instead we run BEMT once at ``n_samples`` RPMs
+spanning the thrust range (one vmapped pass, no RPM solve), and fit ln P and ln RPM as Chebyshev
+series in ln T by least squares. For hover ln P(ln T) is nearly linear (slope 1.5 at constant FM),
+so a degree-10 series reproduces the direct RPM solve to ~1e-7 relative (tested in
+tests/test_staging.py against :func:`stagedrone_jax.bemt.hover_at_thrust`). The fit is a pure
+function of the BEMT samples, so gradients with respect to the design flow through it exactly.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from .bemt import Atmosphere, BemtOptions, RotorStatus, hover
+from .polar import Polar
+from .rotor import Rotor
+
+
+class PowerCurve(eqx.Module):
+    """ln(shaft power) and ln(RPM) as Chebyshev series in ln(thrust) on [ln T_lo, ln T_hi]."""
+
+    log_thrust_lo: Array
+    log_thrust_hi: Array
+    coef_log_power: Array
+    coef_log_rpm: Array
+    radius_m: Array
+    density_kg_m3: Array
+    solidity: Array
+    status: Array  # RotorStatus flags from the samples
+
+    @property
+    def thrust_range_N(self):
+        return jnp.exp(self.log_thrust_lo), jnp.exp(self.log_thrust_hi)
+
+    def __call__(self, thrust_N):
+        """(shaft power [W], rpm, in_range) at ``thrust_N``; outside the sampled range the series
+        is evaluated at the nearest end and ``in_range`` is False."""
+        t = jnp.asarray(thrust_N)
+        safe_t = jnp.where(t > 0, t, 1.0)
+        x = jnp.log(safe_t)
+        lo, hi = self.log_thrust_lo, self.log_thrust_hi
+        in_range = (t > 0) & (x >= lo - 1e-9) & (x <= hi + 1e-9)
+        u = jnp.clip((2.0 * x - (lo + hi)) / (hi - lo), -1.0, 1.0)
+        return (
+            jnp.exp(chebval(u, self.coef_log_power)),
+            jnp.exp(chebval(u, self.coef_log_rpm)),
+            in_range,
+        )
+
+    def ct_over_sigma(self, thrust_N, rpm):
+        """Blade loading C_T / sigma at a thrust and RPM."""
+        v_tip = rpm * (2.0 * jnp.pi / 60.0) * self.radius_m
+        q = self.density_kg_m3 * jnp.pi * self.radius_m**2 * v_tip**2
+        return thrust_N / (q * self.solidity)
+
+
+def chebval(u, coef):
+    """Clenshaw evaluation of sum_k coef[k] T_k(u)."""
+    b1 = jnp.zeros_like(u)
+    b2 = jnp.zeros_like(u)
+    for c in coef[:0:-1]:
+        b1, b2 = 2.0 * u * b1 - b2 + c, b1
+    return u * b1 - b2 + coef[0]
+
+
+def _cheb_vander(u, degree: int):
+    cols = [jnp.ones_like(u), u]
+    for _ in range(2, degree + 1):
+        cols.append(2.0 * u * cols[-1] - cols[-2])
+    return jnp.stack(cols[: degree + 1], axis=-1)
+
+
+def power_curve(
+    rotor: Rotor,
+    polar: Polar,
+    thrust_lo_N,
+    thrust_hi_N,
+    atmosphere: Atmosphere | None = None,
+    options: BemtOptions | None = None,
+    *,
+    n_samples: int = 24,
+    degree: int = 10,
+) -> PowerCurve:
+    """Sample hover BEMT over RPM so that the thrusts cover [thrust_lo_N, thrust_hi_N] and fit.
+
+    The RPM span comes from C_T at a reference tip speed (C_T depends on RPM only through Re),
+    widened by 25 % each way; RPM samples are Chebyshev-distributed in ln(RPM).
+    """
+    atm = Atmosphere() if atmosphere is None else atmosphere
+    dtype = rotor.radius_m.dtype
+    rpm_ref = 150.0 / rotor.radius_m * 60.0 / (2.0 * jnp.pi)
+    ref = hover(rotor, polar, rpm_ref, atm, options)
+    ct_ref = jnp.where(ref.C_T > 0, ref.C_T, 1.0)
+
+    def rpm_for(t):
+        omega = jnp.sqrt(t / (atm.density_kg_m3 * jnp.pi * rotor.radius_m**4 * ct_ref))
+        return omega * 60.0 / (2.0 * jnp.pi)
+
+    x_lo = jnp.log(rpm_for(jnp.asarray(thrust_lo_N, dtype)) / 1.25)
+    x_hi = jnp.log(rpm_for(jnp.asarray(thrust_hi_N, dtype)) * 1.25)
+    x_lo, x_hi = jax.lax.stop_gradient(x_lo), jax.lax.stop_gradient(x_hi)
+    k = jnp.arange(n_samples, dtype=dtype)
+    nodes = -jnp.cos(jnp.pi * (k + 0.5) / n_samples)  # Chebyshev nodes in (-1, 1), ascending
+    rpms = jnp.exp(0.5 * (x_lo + x_hi) + 0.5 * (x_hi - x_lo) * nodes)
+    perf = jax.vmap(lambda n: hover(rotor, polar, n, atm, options))(rpms)
+    thrust = perf.thrust_N
+    good = (thrust > 0) & (perf.power_W > 0)
+    monotone = jnp.all(jnp.diff(thrust) > 0)
+    ok = jnp.all(good) & monotone
+    safe_t = jnp.where(good, thrust, 1.0)
+    safe_p = jnp.where(good, perf.power_W, 1.0)
+    lt = jnp.log(safe_t)
+    lo = lt[0]
+    hi = jnp.where(ok, lt[-1], lt[0] + 1.0)
+    u = jnp.clip((2.0 * lt - (lo + hi)) / (hi - lo), -1.0, 1.0)
+    V = _cheb_vander(u, degree)
+    gram = V.T @ V + 1e-12 * jnp.eye(degree + 1, dtype=dtype)
+    coef_p = jnp.linalg.solve(gram, V.T @ jnp.log(safe_p))
+    coef_n = jnp.linalg.solve(gram, V.T @ jnp.log(rpms))
+    status = jnp.bitwise_or.reduce(perf.status) | jnp.where(ok, 0, int(RotorStatus.NO_THRUST))
+    return PowerCurve(
+        log_thrust_lo=lo,
+        log_thrust_hi=hi,
+        coef_log_power=coef_p,
+        coef_log_rpm=coef_n,
+        radius_m=rotor.radius_m,
+        density_kg_m3=jnp.asarray(atm.density_kg_m3, dtype),
+        solidity=rotor.solidity,
+        status=status.astype(jnp.int32),
+    )

@@ -1,0 +1,260 @@
+"""The staged-battery sizing recursion (Kim & Son 2025, eqs 1-4), batched over stage counts.
+
+For a vehicle starting at take-off mass W_1 with I packs and stage durations t_i [h]:
+
+    T_i = W_i g / M_n                          thrust per rotor
+    p_i = P_shaft(T_i)                          BEMT shaft power per rotor (RPM solved)
+    P_i = p_i / eta_motor(T_i)                  electrical power per motor (or a motor model)
+    C_i = 1000 P_i t_i M_n / V      [mAh]       pack capacity for stage i (eq 2)
+    m_i = W_pack(C_i)               [kg]        pack mass model (eqs 11-13)
+    W_{i+1} = W_i - m_i                          drop the pack (eq 4)
+
+Modes:
+- target: given E_target, uniform t_i = E/I (eq 3) or any allocation; report the total pack mass
+  and feasibility against the battery budget.
+- max endurance: given the budget, the longest E whose packs just fit (root of
+  total_mass(E) = budget, by bracketed solve with implicit differentiation).
+
+Every stage count I = 1..I_max is evaluated in one pass: a ``lax.scan`` of fixed length I_max
+whose stages beyond I carry zero duration and zero pack mass, vmapped over I. Feasibility is a
+bit-flag status next to each value (batched code never raises).
+"""
+
+from __future__ import annotations
+
+import enum
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from .battery import PackMassModel
+from .motor import Motor, electrical_power_W
+from .powercurve import PowerCurve
+from .rootfind import bracketed_root
+
+G0 = 9.80665  # standard gravity [m/s^2]
+
+
+class StageStatus(enum.IntFlag):
+    """Why a staged design is infeasible (0 = feasible). Bits combine."""
+
+    OK = 0
+    BUDGET_EXCEEDED = 1  # packs heavier than the battery budget
+    BELOW_DRY_MASS = 2  # the vehicle would weigh less than its dry mass before the last stage
+    MOTOR_LIMIT = 4  # motor current / power / thrust limit exceeded at some stage
+    STALL = 8  # blade loading C_T/sigma above the stall limit at some stage
+    THRUST_OUT_OF_RANGE = 16  # thrust outside the rotor's sampled range, or no thrust
+    NO_SOLUTION = 32  # max-endurance root not bracketed (pack overhead alone exceeds budget)
+
+
+REASONS = {
+    StageStatus.BUDGET_EXCEEDED: "battery budget exceeded",
+    StageStatus.BELOW_DRY_MASS: "weight would drop below dry mass",
+    StageStatus.MOTOR_LIMIT: "motor limit exceeded",
+    StageStatus.STALL: "rotor stall (blade loading above limit)",
+    StageStatus.THRUST_OUT_OF_RANGE: "thrust outside rotor range",
+    StageStatus.NO_SOLUTION: "pack overhead alone exceeds the budget",
+}
+
+
+def reason_text(status: int) -> str:
+    """Human-readable reasons for a status value ('' when feasible)."""
+    status = int(status)
+    return "; ".join(text for bit, text in REASONS.items() if status & int(bit))
+
+
+class Vehicle(eqx.Module):
+    """Multirotor mass budget.
+
+    Attributes:
+        takeoff_mass_kg: initial (take-off) mass W_1 [kg].
+        battery_budget_kg: mass available for packs [kg].
+        n_rotors: rotor (= motor) count M_n (float array).
+        stall_ct_over_sigma: blade loading limit C_T/sigma (stall).
+    """
+
+    takeoff_mass_kg: Array
+    battery_budget_kg: Array
+    n_rotors: Array
+    stall_ct_over_sigma: Array = eqx.field(default_factory=lambda: jnp.asarray(0.2))
+
+    @property
+    def dry_mass_kg(self) -> Array:
+        return self.takeoff_mass_kg - self.battery_budget_kg
+
+
+class Propulsion(eqx.Module):
+    """What the recursion needs per rotor: the power curve, the motor and the pack model."""
+
+    curve: PowerCurve
+    motor: Motor
+    pack: PackMassModel
+
+
+class StageDetail(eqx.Module):
+    """Per-stage values (arrays over stages; stages beyond the count have zero duration)."""
+
+    weight_kg: Array
+    thrust_N: Array
+    shaft_power_W: Array  # per rotor
+    electrical_power_W: Array  # whole vehicle
+    rpm: Array
+    capacity_mAh: Array
+    pack_mass_kg: Array
+    duration_h: Array
+    status: Array
+
+
+def run_stages(durations_h, active, vehicle: Vehicle, prop: Propulsion, g: float = G0):
+    """Run the recursion over a fixed-length stage vector.
+
+    Args:
+        durations_h: (n,) stage durations [h] (ignored where not ``active``).
+        active: (n,) bool, which stages exist.
+    Returns:
+        (StageDetail, total_pack_mass_kg, status).
+    """
+    n_rot = vehicle.n_rotors
+    volts = prop.pack.nominal_voltage_V
+    dry = vehicle.dry_mass_kg
+
+    def step(weight, xs):
+        t_h, on = xs
+        thrust = weight * g / n_rot
+        shaft, rpm, in_range = prop.curve(thrust)
+        p_elec, limit = electrical_power_W(prop.motor, shaft, thrust, rpm, volts)
+        capacity = 1000.0 * p_elec * t_h * n_rot / volts
+        capacity = jnp.where(on, capacity, 0.0)
+        pack = jnp.where(on, prop.pack.mass_kg(capacity), 0.0)
+        stall = prop.curve.ct_over_sigma(thrust, rpm) > vehicle.stall_ct_over_sigma
+        status = (
+            jnp.where(limit, int(StageStatus.MOTOR_LIMIT), 0)
+            | jnp.where(stall, int(StageStatus.STALL), 0)
+            | jnp.where(in_range, 0, int(StageStatus.THRUST_OUT_OF_RANGE))
+            | jnp.where(weight < dry - 1e-9, int(StageStatus.BELOW_DRY_MASS), 0)
+        )
+        status = jnp.where(on, status, 0)
+        out = StageDetail(
+            weight_kg=weight,
+            thrust_N=thrust,
+            shaft_power_W=shaft,
+            electrical_power_W=p_elec * n_rot,
+            rpm=rpm,
+            capacity_mAh=capacity,
+            pack_mass_kg=pack,
+            duration_h=jnp.where(on, t_h, 0.0),
+            status=status.astype(jnp.int32),
+        )
+        return weight - pack, out
+
+    w0 = jnp.asarray(vehicle.takeoff_mass_kg)
+    _, detail = jax.lax.scan(step, w0, (durations_h, active))
+    total = jnp.sum(detail.pack_mass_kg)
+    status = jnp.bitwise_or.reduce(detail.status) | jnp.where(
+        total > vehicle.battery_budget_kg * (1.0 + 1e-9), int(StageStatus.BUDGET_EXCEEDED), 0
+    )
+    status = status | (prop.curve.status != 0) * int(StageStatus.THRUST_OUT_OF_RANGE)
+    return detail, total, status.astype(jnp.int32)
+
+
+def uniform_durations(endurance_h, n_stages, max_stages: int):
+    """(durations, active) for ``n_stages`` equal stages (eq 3) in a vector of ``max_stages``."""
+    idx = jnp.arange(max_stages)
+    active = idx < n_stages
+    return jnp.where(active, endurance_h / n_stages, 0.0), active
+
+
+def target_mode(endurance_h, n_stages, vehicle, prop, max_stages: int):
+    """Total pack mass [kg] and status for ``n_stages`` uniform stages meeting ``endurance_h``."""
+    durations, active = uniform_durations(endurance_h, n_stages, max_stages)
+    _, total, status = run_stages(durations, active, vehicle, prop)
+    return total, status
+
+
+def single_battery_endurance_h(vehicle: Vehicle, prop: Propulsion):
+    """Hover endurance [h] with one pack of the whole budget (eq 1), and its status."""
+    capacity = prop.pack.capacity_mAh(vehicle.battery_budget_kg)
+    thrust = vehicle.takeoff_mass_kg * G0 / vehicle.n_rotors
+    shaft, rpm, in_range = prop.curve(thrust)
+    volts = prop.pack.nominal_voltage_V
+    p_elec, limit = electrical_power_W(prop.motor, shaft, thrust, rpm, volts)
+    endurance = capacity * volts / (1000.0 * p_elec * vehicle.n_rotors)
+    status = jnp.where(limit, int(StageStatus.MOTOR_LIMIT), 0) | jnp.where(
+        in_range, 0, int(StageStatus.THRUST_OUT_OF_RANGE)
+    )
+    return endurance, status
+
+
+def endurance_upper_bound_h(vehicle: Vehicle, prop: Propulsion):
+    """An endurance no allocation can exceed: all the budget at the linear-term capacity
+    (m >= b C for a pack model with a, c >= 0) flown at dry-mass power."""
+    volts = prop.pack.nominal_voltage_V
+    cap = vehicle.battery_budget_kg / prop.pack.b_kg_per_mAh
+    thrust = vehicle.dry_mass_kg * G0 / vehicle.n_rotors
+    shaft, rpm, _ = prop.curve(thrust)
+    p_elec, _ = electrical_power_W(prop.motor, shaft, thrust, rpm, volts)
+    return 1.05 * cap * volts / (1000.0 * p_elec * vehicle.n_rotors)
+
+
+def max_endurance_mode(n_stages, vehicle, prop, max_stages: int, n_iter: int = 40):
+    """Longest endurance [h] whose ``n_stages`` uniform packs weigh exactly the budget."""
+    e_hi = jax.lax.stop_gradient(endurance_upper_bound_h(vehicle, prop))
+
+    def excess(e_h):
+        total, _ = target_mode(e_h, n_stages, vehicle, prop, max_stages)
+        return total - vehicle.battery_budget_kg
+
+    e_h, ok = bracketed_root(excess, jnp.zeros_like(e_hi), e_hi, n_iter)
+    _, status = target_mode(e_h, n_stages, vehicle, prop, max_stages)
+    status = status & ~int(StageStatus.BUDGET_EXCEEDED)  # at the root the budget is met
+    status = status | jnp.where(ok, 0, int(StageStatus.NO_SOLUTION))
+    e_h = jnp.where(ok, e_h, 0.0)
+    return e_h, status.astype(jnp.int32)
+
+
+class SweepResult(eqx.Module):
+    """One value per stage count I = 1..I_max."""
+
+    stage_counts: Array
+    total_battery_mass_kg: Array
+    endurance_h: Array
+    status: Array
+
+    @property
+    def feasible(self) -> Array:
+        return self.status == 0
+
+
+def sweep_target(endurance_h, vehicle, prop, max_stages: int) -> SweepResult:
+    """Target mode for every I = 1..max_stages in one vmapped pass."""
+    counts = jnp.arange(1, max_stages + 1)
+    total, status = jax.vmap(lambda n: target_mode(endurance_h, n, vehicle, prop, max_stages))(
+        counts
+    )
+    return SweepResult(counts, total, jnp.full(total.shape, endurance_h), status)
+
+
+def sweep_max_endurance(vehicle, prop, max_stages: int, n_iter: int = 40) -> SweepResult:
+    """Max-endurance mode for every I = 1..max_stages in one vmapped pass."""
+    counts = jnp.arange(1, max_stages + 1)
+    e_h, status = jax.vmap(lambda n: max_endurance_mode(n, vehicle, prop, max_stages, n_iter))(
+        counts
+    )
+    total = jnp.full(e_h.shape, vehicle.battery_budget_kg, dtype=e_h.dtype)
+    return SweepResult(counts, total, e_h, status)
+
+
+def best_index(result: SweepResult, mode: str) -> Array:
+    """Index of the best feasible stage count (-1 when none is feasible).
+
+    target: least total pack mass; max_endurance: longest endurance."""
+    feasible = result.feasible
+    if mode == "target":
+        score = jnp.where(feasible, result.total_battery_mass_kg, jnp.inf)
+        idx = jnp.argmin(score)
+    else:
+        score = jnp.where(feasible, result.endurance_h, -jnp.inf)
+        idx = jnp.argmax(score)
+    return jnp.where(jnp.any(feasible), idx, -1)

@@ -1,0 +1,259 @@
+"""Battery pack mass models (stagedrone_jax.battery).
+
+Reference values: Kim & Son, Drones 2025, 9(9), 616, sec. 2.2 (W3/W4/W6 coefficients, R^2,
+residual std); catalogue: SizingLab/droneapp-legacy Batteries_Data_2.csv (Apache-2.0), shipped as
+stagedrone_jax/data/batteries/lipo_packs_droneapp.csv.
+"""
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from stagedrone_jax.battery import (
+    DRONEAPP_CATALOGUE,
+    CatalogueError,
+    PackMassModel,
+    energy_density_pack_model,
+    fit_battery_command,
+    fit_catalogue,
+    format_fit_table,
+    load_models,
+    paper_pack_model,
+    paper_vs_catalogue,
+    plot_fit,
+    read_catalogue,
+    save_models,
+)
+
+
+def test_paper_fits_hand_computed():
+    # W6 = 7e-10 x^2 + 1.4e-4 x + 0.033 etc., evaluated by hand.
+    cases = {
+        6: [(5000, 7e-10 * 25e6 + 1.4e-4 * 5000 + 0.033), (16000, 0.1792 + 2.24 + 0.033)],
+        4: [(8000, 0.1152 + 0.8 + 0.012), (2200, 1.8e-9 * 2200**2 + 0.22 + 0.012)],
+        3: [(2200, 1.5e-9 * 2200**2 + 0.176 + 0.011), (5000, 0.0375 + 0.4 + 0.011)],
+    }
+    for cells, pts in cases.items():
+        m = paper_pack_model(cells)
+        assert m.cells == cells
+        assert float(m.nominal_voltage_V) == pytest.approx(cells * 3.7)
+        for cap, mass in pts:
+            assert float(m.mass_kg(cap)) == pytest.approx(mass, rel=1e-12)
+    assert float(paper_pack_model(6).mass_kg(5000)) == pytest.approx(0.7505)
+    assert float(paper_pack_model(4).r2) == pytest.approx(0.97)
+    assert float(paper_pack_model(3).residual_std_kg) == pytest.approx(0.034)
+    assert float(paper_pack_model(6).residual_std_kg) == pytest.approx(0.056)
+    assert "Drones 2025" in paper_pack_model(6).source
+
+
+def test_paper_model_rejects_other_cells():
+    with pytest.raises(ValueError, match=r"\[3, 4, 6\]"):
+        paper_pack_model(5)
+
+
+def test_energy_density_model():
+    m = energy_density_pack_model(cells=4)
+    # 8 Ah * 14.8 V / 130 Wh/kg; the paper says this overestimates a 4S 8000 mAh pack by 56.49 %.
+    assert float(m.mass_kg(8000)) == pytest.approx(8 * 14.8 / 130)
+    assert float(m.specific_energy_Wh_per_kg(3000)) == pytest.approx(130.0)
+    m2 = energy_density_pack_model(200.0, cells=6)
+    assert float(m2.mass_kg(10000)) == pytest.approx(10 * 22.2 / 200)
+
+
+@pytest.mark.parametrize("cells", [3, 4, 6])
+def test_inverse_round_trip_and_gradient(cells):
+    m = paper_pack_model(cells)
+    caps = jnp.array([100.0, 1000.0, 4321.0, 12000.0, 30000.0])
+    back = m.capacity_mAh(m.mass_kg(caps))
+    np.testing.assert_allclose(back, caps, rtol=1e-12)
+    f = jax.grad(lambda w: m.capacity_mAh(w))
+    for w in (0.1, 0.5, 2.0):
+        h = 1e-6
+        fd = (m.capacity_mAh(w + h) - m.capacity_mAh(w - h)) / (2 * h)
+        assert float(f(w)) == pytest.approx(float(fd), rel=1e-7)
+        # dC/dW = 1 / (dW/dC)
+        c = m.capacity_mAh(w)
+        assert float(f(w)) == pytest.approx(1.0 / float(2 * m.a_kg_per_mAh2 * c + m.b_kg_per_mAh))
+
+
+def test_inverse_below_intercept_and_linear_and_concave():
+    m = paper_pack_model(6)
+    w = jnp.array([0.0, 0.01, 0.033])
+    assert np.all(np.asarray(m.capacity_mAh(w)) == 0.0)
+    g = jax.vmap(jax.grad(m.capacity_mAh))(w)
+    assert np.all(np.isfinite(g)) and np.all(np.asarray(g) == 0.0)
+    lin = energy_density_pack_model(cells=3)  # a = 0: the root must not divide by a
+    assert float(lin.capacity_mAh(lin.mass_kg(2200.0))) == pytest.approx(2200.0, rel=1e-12)
+    assert np.isfinite(float(jax.grad(lin.capacity_mAh)(0.2)))
+    con = PackMassModel(-1e-9, 1e-4, 0.01, 3.7, (0.0, 1e4), 0.01, 0.9, cells=3)
+    assert float(con.capacity_mAh(con.mass_kg(20000.0))) == pytest.approx(20000.0, rel=1e-12)
+    # beyond the parabola's top (C = 50000 mAh, 2.51 kg): the vertex, finite gradient
+    assert float(con.capacity_mAh(3.0)) == pytest.approx(50000.0)
+    assert np.isfinite(float(jax.grad(con.capacity_mAh)(3.0)))
+
+
+def test_jit_vmap_over_models():
+    models = [paper_pack_model(c) for c in (3, 4, 6)]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *[eqx_arrays(m) for m in models])
+    out = jax.vmap(lambda m: m.mass_kg(5000.0))(stacked)
+    np.testing.assert_allclose(out, [float(m.mass_kg(5000.0)) for m in models], rtol=1e-14)
+    jm = jax.jit(lambda m, w: m.capacity_mAh(w))
+    assert float(jm(models[2], 0.75)) == pytest.approx(float(models[2].capacity_mAh(0.75)))
+
+
+def eqx_arrays(m):
+    """Models with different static cells cannot be stacked; drop to a common static part."""
+    return PackMassModel(
+        m.a_kg_per_mAh2,
+        m.b_kg_per_mAh,
+        m.c_kg,
+        m.cell_voltage_V,
+        m.capacity_range_mAh,
+        m.residual_std_kg,
+        m.r2,
+        cells=6,
+    )
+
+
+def test_fit_droneapp_catalogue():
+    cat = read_catalogue(DRONEAPP_CATALOGUE)
+    assert len(cat.cells) == 187
+    fit = fit_catalogue(DRONEAPP_CATALOGUE)
+    # 9S has 3 packs: skipped with a warning
+    assert 9 not in fit and any(w.startswith("9S") for w in fit.warnings)
+    assert fit.n_used == 187 - 3 == sum(m.n_packs for m in fit.values())
+    expected_n = {3: 33, 4: 31, 6: 34}
+    for cells, n in expected_n.items():
+        m = fit[cells]
+        assert m.n_packs == n
+        assert 0.95 < float(m.r2) < 1.0
+        assert 0.005 < float(m.residual_std_kg) < 0.2
+        lo, hi = np.asarray(m.capacity_range_mAh)
+        cap, _ = cat.select(cells)
+        assert (lo, hi) == (cap.min(), cap.max())
+    # Measured values (documented in the battery module docstring).
+    assert float(fit[3].r2) == pytest.approx(0.971, abs=1e-3)
+    assert float(fit[4].r2) == pytest.approx(0.991, abs=1e-3)
+    assert float(fit[6].r2) == pytest.approx(0.991, abs=1e-3)
+    assert float(fit[6].residual_std_kg) == pytest.approx(0.0815, abs=1e-3)
+    only = fit_catalogue(DRONEAPP_CATALOGUE, cells=[4, 6])
+    assert sorted(only) == [4, 6]
+
+
+def test_paper_heavier_than_catalogue():
+    """Field note: the paper's fits predict packs 11-18 % heavier than the droneapp catalogue."""
+    cmp = paper_vs_catalogue(DRONEAPP_CATALOGUE)
+    assert sorted(cmp) == [3, 4, 6]
+    assert cmp[3]["mean_ratio"] == pytest.approx(1.185, abs=1e-3)
+    assert cmp[4]["mean_ratio"] == pytest.approx(1.171, abs=1e-3)
+    assert cmp[6]["mean_ratio"] == pytest.approx(1.113, abs=1e-3)
+    for c in cmp.values():
+        assert 1.10 < c["mean_ratio"] < 1.19
+
+
+def _write_synthetic(path, coefs, rng, noise_kg=0.0, voltage=False):
+    rows = ["voltage_V,capacity_mAh,mass_g" if voltage else "cells,capacity_mAh,mass_g"]
+    truth = {}
+    for cells, (a, b, c) in coefs.items():
+        cap = rng.uniform(500, 20000, size=40)
+        mass = a * cap**2 + b * cap + c + noise_kg * rng.standard_normal(cap.size)
+        truth[cells] = (cap, mass)
+        lead = f"{cells * 3.7:.1f}" if voltage else str(cells)
+        rows += [f"{lead},{float(x)!r},{float(1000 * y)!r}" for x, y in zip(cap, mass, strict=True)]
+    path.write_text("\n".join(rows) + "\n")
+    return truth
+
+
+@pytest.mark.parametrize("voltage", [False, True])
+def test_synthetic_catalogue_recovers_coefficients(tmp_path, voltage):
+    coefs = {3: (1.5e-9, 8e-5, 0.011), 6: (7e-10, 1.4e-4, 0.033), 12: (-2e-10, 3e-4, 0.1)}
+    p = tmp_path / "synthetic.csv"
+    _write_synthetic(p, coefs, np.random.default_rng(0), voltage=voltage)
+    fit = fit_catalogue(p)
+    assert sorted(fit) == [3, 6, 12]
+    for cells, (a, b, c) in coefs.items():
+        m = fit[cells]
+        assert float(m.a_kg_per_mAh2) == pytest.approx(a, rel=1e-7)
+        assert float(m.b_kg_per_mAh) == pytest.approx(b, rel=1e-8)
+        assert float(m.c_kg) == pytest.approx(c, rel=1e-6, abs=1e-10)
+        assert float(m.r2) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_synthetic_noise_statistics(tmp_path):
+    rng = np.random.default_rng(1)
+    p = tmp_path / "noisy.csv"
+    truth = _write_synthetic(p, {4: (1.8e-9, 1e-4, 0.012)}, rng, noise_kg=0.03)
+    m = fit_catalogue(p)[4]
+    cap, mass = truth[4]
+    resid = mass - np.asarray(m.mass_kg(cap))
+    assert float(m.residual_std_kg) == pytest.approx(math.sqrt(resid @ resid / (len(cap) - 3)))
+    r2 = 1 - resid @ resid / ((mass - mass.mean()) ** 2).sum()
+    assert float(m.r2) == pytest.approx(r2)
+    assert 0.02 < float(m.residual_std_kg) < 0.04
+
+
+def test_malformed_catalogues(tmp_path):
+    p = tmp_path / "bad.csv"
+    p.write_text("cells,capacity_mAh,mass_g\n3,2200,180\n3,22OO,181\n")
+    with pytest.raises(CatalogueError, match=r"bad\.csv:3: column 'capacity_mAh'.*22OO"):
+        fit_catalogue(p)
+    p.write_text("cells,capacity_mAh,weight\n3,2200,180\n")
+    with pytest.raises(CatalogueError, match=r"bad\.csv:1: missing column.*mass_g"):
+        read_catalogue(p)
+    p.write_text("cells,capacity_mAh,mass_g\n3,2200,180\n\n3,2300,\n")
+    with pytest.raises(CatalogueError, match=r"bad\.csv:4: column 'mass_g': missing value"):
+        read_catalogue(p)
+    p.write_text("cells,capacity_mAh,mass_g\n3.5,2200,180\n")
+    with pytest.raises(CatalogueError, match=r"bad\.csv:2: column 'cells'"):
+        read_catalogue(p)
+    p.write_text("Voltage_V;Capacity_mAh;Weight_g\n11.1;-5;180\n")
+    with pytest.raises(CatalogueError, match=r"bad\.csv:2: column 'Capacity_mAh': expected > 0"):
+        read_catalogue(p)
+    with pytest.raises(CatalogueError, match="missing.csv"):
+        read_catalogue(tmp_path / "missing.csv")
+    assert issubclass(CatalogueError, ValueError)
+
+
+def test_json_round_trip(tmp_path):
+    fit = fit_catalogue(DRONEAPP_CATALOGUE, cells=[3, 6])
+    models = {**fit, 4: paper_pack_model(4), 5: energy_density_pack_model(cells=5)}
+    path = save_models(models, tmp_path / "sub" / "models.json")
+    doc = json.loads(path.read_text())  # standard JSON: no NaN / Infinity tokens
+    assert "NaN" not in path.read_text() and "Infinity" not in path.read_text()
+    assert sorted(doc["models"]) == ["3", "4", "5", "6"]
+    back = load_models(path)
+    assert sorted(back) == [3, 4, 5, 6]
+    for k, m in models.items():
+        b = back[k]
+        assert (b.cells, b.source, b.n_packs) == (m.cells, m.source, m.n_packs)
+        for name in ("a_kg_per_mAh2", "b_kg_per_mAh", "c_kg", "cell_voltage_V", "r2"):
+            np.testing.assert_array_equal(getattr(b, name), getattr(m, name))
+        np.testing.assert_array_equal(b.capacity_range_mAh, m.capacity_range_mAh)
+        np.testing.assert_array_equal(b.residual_std_kg, m.residual_std_kg)
+    assert not list((tmp_path / "sub").glob("*.tmp"))  # atomic write left no temp file
+    (tmp_path / "junk.json").write_text('{"a": 1}')
+    with pytest.raises(ValueError, match="junk.json"):
+        load_models(tmp_path / "junk.json")
+
+
+def test_plot_and_command(tmp_path):
+    p = tmp_path / "synthetic.csv"
+    _write_synthetic(p, {4: (1.8e-9, 1e-4, 0.012)}, np.random.default_rng(2), noise_kg=0.03)
+    fit = fit_catalogue(p)
+    png = plot_fit(fit, p, tmp_path / "fig5.png", reference={4: paper_pack_model(4)})
+    assert png.stat().st_size > 10_000
+    summary = fit_battery_command(DRONEAPP_CATALOGUE, tmp_path / "out")
+    assert (tmp_path / "out" / "battery_models.json").is_file()
+    assert (tmp_path / "out" / "battery_fit.png").stat().st_size > 10_000
+    json.dumps(summary, allow_nan=False)
+    s6 = summary["cells"][6]
+    assert s6["n"] == 34 and s6["capacity_range_mAh"] == [1800.0, 30000.0]
+    assert s6["paper_mean_ratio"] == pytest.approx(1.113, abs=1e-3)
+    assert summary["cells"][1]["paper_mean_ratio"] is None
+    assert load_models(summary["models_json"]).keys() == fit_catalogue(DRONEAPP_CATALOGUE).keys()
+    table = format_fit_table(summary)
+    assert "6S" in table and "warning: 9S" in table and "0.991" in table
