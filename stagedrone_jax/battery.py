@@ -26,7 +26,8 @@ slightly *concave* (a < 0: 3S -6.7e-10, 4S -4.1e-10, 6S -3.7e-10 kg/mAh^2) where
 convex, so the gap grows with capacity (4S: paper/catalogue fit 1.08 at 2000 mAh, 1.40 at
 10000 mAh). Note also that the published W4 predicts 0.927 kg for a 4S 8000 mAh pack, while the
 paper says the 130 Wh/kg model (0.911 kg at 14.8 V) *over*estimates that pack by 56.49 %
-(i.e. ~0.58 kg): the published 4S coefficients (notably ``10e-5``) are inconsistent with that statement, and we use them as printed.
+(i.e. ~0.58 kg): the published 4S coefficients (notably ``10e-5``) are inconsistent with that
+statement, and we use them as printed.
 
 All mass functions are pure JAX and differentiable; :meth:`PackMassModel.capacity_mAh` is the
 exact inverse of :meth:`PackMassModel.mass_kg` (stable quadratic root), used by the sizing
@@ -45,6 +46,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -100,6 +102,29 @@ def _f(x) -> Array:
     return jnp.asarray(x, dtype=jnp.result_type(float))
 
 
+@jax.jit
+def _quad_mass(a, b, c, capacity_mAh) -> Array:
+    C = _f(capacity_mAh)
+    return (a * C + b) * C + c
+
+
+@jax.jit
+def _quad_inverse(a, b, c, mass_kg) -> Array:
+    """Stable root of a C^2 + b C = m - c (see PackMassModel.capacity_mAh)."""
+    d = _f(mass_kg) - c
+    pos = d > 0
+    d_pos = jnp.where(pos, d, 0.0)
+    disc = b * b + 4.0 * a * d_pos
+    real = disc > 0
+    sq = jnp.sqrt(jnp.where(real, disc, 1.0))
+    den = b + sq
+    ok = pos & real & (den > 0)
+    root = 2.0 * d_pos / jnp.where(ok, den, 1.0)
+    a_safe = jnp.where(a < 0, a, -1.0)
+    vertex = jnp.where(a < 0, -b / (2.0 * a_safe), 0.0)
+    return jnp.where(ok, root, jnp.where(pos, vertex, 0.0))
+
+
 class PackMassModel(eqx.Module):
     """Pack mass as a quadratic in capacity: ``mass_kg = a*C^2 + b*C + c`` with C in mAh.
 
@@ -137,8 +162,7 @@ class PackMassModel(eqx.Module):
 
     def mass_kg(self, capacity_mAh) -> Array:
         """Pack mass [kg] at capacity ``capacity_mAh`` [mAh] (broadcasts)."""
-        C = _f(capacity_mAh)
-        return (self.a_kg_per_mAh2 * C + self.b_kg_per_mAh) * C + self.c_kg
+        return _quad_mass(self.a_kg_per_mAh2, self.b_kg_per_mAh, self.c_kg, capacity_mAh)
 
     def capacity_mAh(self, mass_kg) -> Array:
         """Capacity [mAh] of a pack of mass ``mass_kg`` [kg]: the exact inverse of :meth:`mass_kg`.
@@ -148,20 +172,7 @@ class PackMassModel(eqx.Module):
         ``mass <= c`` with zero (finite) gradient. For a fit with ``a < 0`` and a mass beyond the
         parabola's maximum, returns the capacity at the maximum, ``-b / (2 a)``.
         """
-        m = _f(mass_kg)
-        a, b = self.a_kg_per_mAh2, self.b_kg_per_mAh
-        d = m - self.c_kg
-        pos = d > 0
-        d_pos = jnp.where(pos, d, 0.0)
-        disc = b * b + 4.0 * a * d_pos
-        real = disc > 0
-        sq = jnp.sqrt(jnp.where(real, disc, 1.0))
-        den = b + sq
-        ok = pos & real & (den > 0)
-        root = 2.0 * d_pos / jnp.where(ok, den, 1.0)
-        a_safe = jnp.where(a < 0, a, -1.0)
-        vertex = jnp.where(a < 0, -b / (2.0 * a_safe), 0.0)
-        return jnp.where(ok, root, jnp.where(pos, vertex, 0.0))
+        return _quad_inverse(self.a_kg_per_mAh2, self.b_kg_per_mAh, self.c_kg, mass_kg)
 
     def energy_Wh(self, capacity_mAh) -> Array:
         """Nominal stored energy [Wh] of a pack of ``capacity_mAh`` [mAh]."""

@@ -423,7 +423,14 @@ FIELDS: list[Field] = [
     ),
     Field("rotor", "tip_loss", "bool", "", True, "Apply the Prandtl tip-loss factor."),
     Field("rotor", "hub_loss", "bool", "", False, "Apply the Prandtl hub-loss factor."),
-    Field("rotor", "swirl", "bool", "", True, "Include wake swirl (tangential induction)."),
+    Field(
+        "rotor",
+        "swirl",
+        "bool",
+        "",
+        False,
+        "Include wake swirl (tangential induction, as CCBlade). Off = the paper's hover BEMT.",
+    ),
     # [atmosphere]
     Field(
         "atmosphere",
@@ -744,7 +751,7 @@ class RotorConfig:
     geometry_file: str | None = None
     tip_loss: bool = True
     hub_loss: bool = False
-    swirl: bool = True
+    swirl: bool = False
 
     @property
     def uses_geometry_file(self) -> bool:

@@ -81,6 +81,12 @@ def _interp(xq, x, f) -> Array:
 
 
 @jax.jit
+def _clamped_interp(x, f, xq) -> Array:
+    """Monotone cubic, clamped to the end values outside [x0, xn]."""
+    return _interp(jnp.clip(_f(xq), x[0], x[-1]), x, f)
+
+
+@jax.jit
 def _loglog_power(thrust_knots_N, power_knots_W, thrust_N) -> Array:
     """Monotone cubic in log-log, power-law (end-slope) continuation outside, 0 at T <= 0."""
     T = _f(thrust_N)
@@ -93,6 +99,19 @@ def _loglog_power(thrust_knots_N, power_knots_W, thrust_N) -> Array:
     lp = inside + jnp.where(lt < lx[0], s_lo * (lt - lx[0]), 0.0)
     lp = lp + jnp.where(lt > lx[-1], s_hi * (lt - lx[-1]), 0.0)
     return jnp.where(pos, jnp.exp(lp), 0.0)
+
+
+@jax.jit
+def _circuit(kv_rpm_per_V, resistance_ohm, no_load_current_A, shaft_power_W, rpm):
+    """(current [A], terminal voltage [V], electrical power [W]) of the DC motor circuit."""
+    kv_si = kv_rpm_per_V * _RPM_TO_RAD_S
+    omega = _f(rpm) * _RPM_TO_RAD_S
+    turning = omega > 0
+    torque = jnp.where(turning, _f(shaft_power_W) / jnp.where(turning, omega, 1.0), 0.0)
+    current = torque * kv_si + no_load_current_A
+    back_emf = jnp.where(turning, omega, 0.0) / kv_si
+    voltage = current * resistance_ohm + back_emf
+    return current, voltage, voltage * current
 
 
 class EfficiencyTable(eqx.Module):
@@ -131,8 +150,7 @@ class EfficiencyTable(eqx.Module):
 
     def efficiency_at(self, thrust_N) -> Array:
         """Motor efficiency at thrust ``thrust_N`` [N] per motor (broadcasts)."""
-        T = jnp.clip(_f(thrust_N), self.thrust_N[0], self.thrust_N[-1])
-        return _interp(T, self.thrust_N, self.efficiency)
+        return _clamped_interp(self.thrust_N, self.efficiency, thrust_N)
 
 
 class PowerTable(eqx.Module):
@@ -204,13 +222,9 @@ class CircuitMotor(eqx.Module):
 
     def operating_point(self, shaft_power_W, rpm) -> tuple[Array, Array, Array]:
         """(motor current [A], motor terminal voltage [V], electrical power [W]) per motor."""
-        omega = _f(rpm) * _RPM_TO_RAD_S
-        turning = omega > 0
-        torque = jnp.where(turning, _f(shaft_power_W) / jnp.where(turning, omega, 1.0), 0.0)
-        current = torque * self.kv_SI + self.no_load_current_A
-        back_emf = jnp.where(turning, omega, 0.0) / self.kv_SI
-        voltage = current * self.resistance_ohm + back_emf
-        return current, voltage, voltage * current
+        return _circuit(
+            self.kv_rpm_per_V, self.resistance_ohm, self.no_load_current_A, shaft_power_W, rpm
+        )
 
     def back_emf_V(self, rpm) -> Array:
         """Back-EMF [V] at ``rpm``."""

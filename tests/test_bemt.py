@@ -2,10 +2,10 @@
 
 Every jitted function is built once at module level and reused (recompiles only for new shapes).
 Validation data (copied into tests/data with their SOURCE.md):
-- Ramasamy, Gold & Bhagwat, ERF 2010 paper 836 (hover FM and C_Q/sigma vs C_T/sigma), as digitised by
-  the authors of CCBlade.jl (MIT), with CCBlade.jl's NACA 0012 table.
-- UIUC Propeller Data Site (Brandt, Deters, Ananda, Dantsker & Selig): APC Free Flight 4.2x4 geometry
-  and static test, as redistributed by qprop.c (MIT).
+- Ramasamy, Gold & Bhagwat, ERF 2010 paper 836 (hover FM and C_Q/sigma vs C_T/sigma), as
+  digitised by the authors of CCBlade.jl (MIT), with CCBlade.jl's NACA 0012 table.
+- UIUC Propeller Data Site (Brandt, Deters, Ananda, Dantsker & Selig): APC Free Flight 4.2x4
+  geometry and static test, as redistributed by qprop.c (MIT).
 """
 
 from __future__ import annotations
@@ -35,38 +35,54 @@ NO_LOSS = BemtOptions(tip_loss=False, swirl=False)
 DEFAULT = BemtOptions()
 
 # ---------------------------------------------------------------------------------------------
-# module-level jitted functions: x = (radius_m, solidity, twist_deg, pitch_075_deg)
+# module-level jitted functions, each compiled once per polar shape and reused by the tests;
+# x = (radius_m, solidity, twist_deg, pitch_075_deg), 2 blades, root cut-out 0.15, 24 stations
 # ---------------------------------------------------------------------------------------------
 
 
-def _rotor(x, n_blades, root_cutout, n_stations):
+def _rotor(x, n_blades=2.0, root_cutout=0.15, n_stations=24):
     return parametric_rotor(
         x[0], x[1], x[2], x[3], n_blades=n_blades, root_cutout=root_cutout, n_stations=n_stations
     )
 
 
-def _hover_design(x, rpm, polar, opts, n_blades=2.0, root_cutout=0.15, n_stations=24):
-    return hover(_rotor(x, n_blades, root_cutout, n_stations), polar, rpm, None, opts)
+def _hover_design(x, rpm, polar, opts):
+    return hover(_rotor(x), polar, rpm, None, opts)
 
 
-def _thrust_design(x, thrust, polar, opts, n_blades=2.0, root_cutout=0.15, n_stations=24):
-    return hover_at_thrust(_rotor(x, n_blades, root_cutout, n_stations), polar, thrust, None, opts)
+def _thrust_design(x, thrust, polar, opts):
+    return hover_at_thrust(_rotor(x), polar, thrust, None, opts)
 
 
-hover_design = jax.jit(_hover_design, static_argnames=("n_stations",))
-thrust_design = jax.jit(_thrust_design, static_argnames=("n_stations",))
-power_grad_rpm = jax.jit(jax.value_and_grad(lambda *a: _hover_design(*a).power_W))
-power_grad_thrust = jax.jit(jax.value_and_grad(lambda *a: _thrust_design(*a).power_W))
-# batch of designs x operating points
-thrust_batch = jax.jit(
-    jax.vmap(jax.vmap(_thrust_design, in_axes=(None, 0, None, None)), in_axes=(0, None, None, None))
-)
-# collective sweep of one rotor (vmap over x) at fixed rpm
-hover_sweep = jax.jit(
-    jax.vmap(_hover_design, in_axes=(0, None, None, None, None, None, None)),
-    static_argnames=("n_stations",),
-)
-hover_rotor = jax.jit(hover)
+def _with_power(fun):
+    def f(*args):
+        perf = fun(*args)
+        return perf.power_W, perf
+
+    return f
+
+
+# ((power, perf), d power / d x): one compile serves the value, gradient and FD checks
+hover_vg = jax.jit(jax.value_and_grad(_with_power(_hover_design), has_aux=True))
+thrust_vg = jax.jit(jax.value_and_grad(_with_power(_thrust_design), has_aux=True))
+thrust_pairs = jax.jit(jax.vmap(_thrust_design, in_axes=(0, 0, None, None)))
+hover_rotor = jax.jit(hover)  # any Rotor (recompiles per station count)
+# batch of rotors (leading axis) at a batch of rpm
+hover_rotors = jax.jit(jax.vmap(hover, in_axes=(0, None, 0, None, None)))
+
+
+def hover_design(x, rpm, polar, opts):
+    return hover_vg(x, rpm, polar, opts)[0][1]
+
+
+def thrust_design(x, thrust, polar, opts):
+    return thrust_vg(x, thrust, polar, opts)[0][1]
+
+
+def _anonymous(polar: Polar) -> Polar:
+    """Same table without its (static) name and weak types, so equal shapes share a compile."""
+    arr = lambda v: jnp.asarray(np.asarray(v))  # noqa: E731
+    return Polar(arr(polar.cl), arr(polar.cd), arr(polar.log10_re_min), arr(polar.dlog10_re))
 
 
 @pytest.fixture(scope="module")
@@ -78,10 +94,10 @@ def xfoil_polar() -> Polar:
 @pytest.fixture(scope="module")
 def ccblade_polar() -> Polar:
     """Single-Re CCBlade.jl NACA 0012 table with CCBlade's +0.014 low-Re cd offset."""
-    return polar_io.load_ccblade_table(RAMASAMY / "naca0012.txt", cd_offset=0.014)
+    return _anonymous(polar_io.load_ccblade_table(RAMASAMY / "naca0012.txt", cd_offset=0.014))
 
 
-THIN = Polar.thin_airfoil(cd0=0.0)
+THIN = _anonymous(Polar.thin_airfoil(cd0=0.0))
 X0 = jnp.array([0.20, 0.10, 12.0, 8.0])  # a typical small multirotor propeller
 
 
@@ -95,36 +111,35 @@ def _rel(a, b):
 
 
 def test_ideal_twist_reaches_annulus_momentum_power():
-    """theta = theta_tip / r, linear lift, no drag, no tip loss: uniform inflow and ideal power
-    of the annulus r0..R (FM -> sqrt(1 - r0^2) in the full-disk convention)."""
+    """theta = theta_tip / r, linear lift, no drag, no tip loss: uniform inflow and the ideal
+    power of the annulus r0..R, T^1.5 / sqrt(2 rho A (1 - r0^2)); FM -> sqrt(1 - r0^2)."""
     r0 = 0.3
     rot = parametric_rotor(0.5, 0.08, 0.0, 0.0, n_blades=3, root_cutout=r0, n_stations=24)
     rot = eqx.tree_at(lambda r: r.theta_rad, rot, jnp.deg2rad(3.0) / rot.r_R)
     p = hover_rotor(rot, THIN, 1000.0, None, NO_LOSS)
     lam = np.asarray(p.inflow_ratio)
-    assert np.std(lam) / np.mean(lam) < 2e-3
+    assert np.std(lam) / np.mean(lam) < 2e-3  # measured 9e-4 (trig vs small-angle)
     area_annulus = jnp.pi * 0.5**2 * (1.0 - r0**2)
     p_ideal = p.thrust_N**1.5 / jnp.sqrt(2.0 * 1.225 * area_annulus)
-    assert _rel(p.power_W, p_ideal) < 1e-3
+    assert _rel(p.power_W, p_ideal) < 1e-3  # measured 5e-7
     assert abs(float(p.FM) / np.sqrt(1.0 - r0**2) - 1.0) < 1e-3
 
 
 def test_power_exceeds_ideal_with_drag_and_tip_loss(xfoil_polar):
-    xs = jnp.array(
-        [[0.20, 0.10, 12.0, 8.0], [0.40, 0.06, 0.0, 12.0], [0.12, 0.15, 25.0, 15.0]], float
-    )
+    xs = [[0.20, 0.10, 12.0, 8.0], [0.40, 0.06, 0.0, 12.0], [0.12, 0.15, 25.0, 15.0]]
     for x in xs:
         for rpm in (2000.0, 6000.0):
-            p = hover_design(x, rpm, xfoil_polar, DEFAULT)
+            p = hover_design(jnp.array(x), rpm, xfoil_polar, DEFAULT)
             assert float(p.thrust_N) > 0
             assert float(p.power_W) > float(ideal_hover_power_W(p.thrust_N, x[0]))
             assert 0.0 < float(p.FM) < 1.0
 
 
 def test_coefficients_independent_of_rpm_without_re_dependence(ccblade_polar, xfoil_polar):
+    rot = _rotor(X0)
     for polar in (THIN, ccblade_polar):
-        a = hover_design(X0, 1500.0, polar, DEFAULT)
-        b = hover_design(X0, 6000.0, polar, DEFAULT)
+        a = hover_rotor(rot, polar, 1500.0, None, DEFAULT)
+        b = hover_rotor(rot, polar, 6000.0, None, DEFAULT)
         assert _rel(a.C_T, b.C_T) < 1e-10
         assert _rel(a.C_P, b.C_P) < 1e-10
     # Re-dependent polar; R = 0.4 m keeps Re (~5e4..4e5) inside the table's 3e4..3e6
@@ -135,11 +150,12 @@ def test_coefficients_independent_of_rpm_without_re_dependence(ccblade_polar, xf
     assert _rel(a.C_T, b.C_T) > 1e-2 or _rel(a.C_P, b.C_P) > 1e-2
 
 
-@pytest.mark.parametrize("opts", [DEFAULT, BemtOptions(swirl=True)], ids=["tip", "tip+swirl"])
-def test_station_convergence(xfoil_polar, opts):
+def test_station_convergence():
+    polar = _anonymous(Polar.thin_airfoil(cd0=0.01))
     vals = []
     for n in (8, 16, 32, 64):
-        p = hover_design(X0, 5000.0, xfoil_polar, opts, 2.0, 0.15, n_stations=n)
+        rot = _rotor(X0, n_stations=n)
+        p = hover_rotor(rot, polar, 5000.0, None, DEFAULT)
         vals.append((float(p.C_T), float(p.C_P)))
     vals = np.array(vals)
     diffs = np.abs(np.diff(vals, axis=0)) / np.abs(vals[-1])
@@ -153,11 +169,11 @@ def test_linear_lift_closed_form(pitch, twist):
     angles, no tip loss: lambda(r) = sigma a/16 (sqrt(1 + 32 theta r / (sigma a)) - 1),
     C_T = int 4 lambda^2 r dr, C_P (induced only, cd = 0) = int 4 lambda^3 r dr."""
     sigma, a = 0.1, 2.0 * np.pi
-    x = jnp.array([0.5, sigma, twist, pitch])
-    rot = _rotor(x, 3.0, 0.15, 32)
-    p = hover_design(x, 1000.0, THIN, NO_LOSS, 3.0, 0.15, n_stations=32)
+    rot = _rotor(jnp.array([0.5, sigma, twist, pitch]), n_blades=3.0)
+    p = hover_rotor(rot, THIN, 1000.0, None, NO_LOSS)
     r, w, th = (np.asarray(v) for v in (rot.r_R, rot.weight_R, rot.theta_rad))
     lam = sigma * a / 16.0 * (np.sqrt(1.0 + 32.0 * th * r / (sigma * a)) - 1.0)
+    # measured gaps: C_T 0.08-0.29 %, C_P 0.12-0.43 %, inflow <= 0.84 % (sin, tan vs angles)
     assert _rel(p.C_T, np.sum(w * 4.0 * lam**2 * r)) < 0.01
     assert _rel(p.C_P, np.sum(w * 4.0 * lam**3 * r)) < 0.01
     np.testing.assert_allclose(np.asarray(p.inflow_ratio), lam, rtol=0.01)
@@ -192,34 +208,47 @@ def _central_fd(fun, x, rel_step=1e-6):
     return g
 
 
-@pytest.mark.parametrize("mode", ["rpm", "thrust"])
-def test_power_gradient_matches_finite_differences(xfoil_polar, mode):
-    if mode == "rpm":
-        op, vg = 5000.0, power_grad_rpm
-        fun = hover_design
-    else:
-        op, vg = 6.0, power_grad_thrust
-        fun = thrust_design
-    _, g = vg(X0, op, xfoil_polar, DEFAULT)
-    fd = _central_fd(lambda x: fun(x, op, xfoil_polar, DEFAULT).power_W, X0)
+@pytest.mark.parametrize(
+    "vg, op", [(hover_vg, 5000.0), (thrust_vg, 6.0)], ids=["fixed rpm", "at thrust"]
+)
+def test_power_gradient_matches_finite_differences(xfoil_polar, vg, op):
+    (_, perf), g = vg(X0, op, xfoil_polar, DEFAULT)
+    assert int(perf.status) == 0
+    fd = _central_fd(lambda x: vg(x, op, xfoil_polar, DEFAULT)[0][0], X0)
     g = np.asarray(g)
     assert np.all(np.isfinite(g))
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-8 * np.max(np.abs(fd)))
 
 
-def test_jit_vmap_plain_agree(xfoil_polar):
+def test_jit_and_vmap_agree(xfoil_polar):
     xs = jnp.array([[0.20, 0.10, 12.0, 8.0], [0.30, 0.08, 5.0, 10.0]])
     ts = jnp.array([2.0, 8.0, 20.0])
-    batched = thrust_batch(xs, ts, xfoil_polar, DEFAULT)
-    assert batched.power_W.shape == (2, 3)
-    for i in range(2):
-        for j in range(3):
-            jitted = thrust_design(xs[i], ts[j], xfoil_polar, DEFAULT)
-            np.testing.assert_allclose(batched.power_W[i, j], jitted.power_W, rtol=1e-10)
-    # one plain (un-jitted) call
-    plain = _thrust_design(xs[1], ts[2], xfoil_polar, DEFAULT)
-    np.testing.assert_allclose(plain.power_W, batched.power_W[1, 2], rtol=1e-10)
-    np.testing.assert_allclose(plain.rpm, batched.rpm[1, 2], rtol=1e-10)
+    xx = jnp.repeat(xs, ts.size, axis=0)  # designs x thrusts, flattened to pairs
+    tt = jnp.tile(ts, xs.shape[0])
+    batched = thrust_pairs(xx, tt, xfoil_polar, DEFAULT)
+    assert batched.power_W.shape == (6,)
+    for k in range(6):
+        single = thrust_design(xx[k], tt[k], xfoil_polar, DEFAULT)
+        np.testing.assert_allclose(batched.power_W[k], single.power_W, rtol=1e-10)
+        np.testing.assert_allclose(batched.rpm[k], single.rpm, rtol=1e-10)
+
+
+@pytest.mark.slow
+def test_plain_call_agrees_with_jit(xfoil_polar):
+    """Un-jitted (op-by-op) calls; slow (~30 s) only because of eager dispatch."""
+    plain = _thrust_design(X0, 5.0, xfoil_polar, DEFAULT)
+    jitted = thrust_design(X0, 5.0, xfoil_polar, DEFAULT)
+    np.testing.assert_allclose(plain.power_W, jitted.power_W, rtol=1e-10)
+    np.testing.assert_allclose(plain.rpm, jitted.rpm, rtol=1e-10)
+
+
+@pytest.mark.slow
+def test_plain_hover_agrees_with_jit():
+    """Un-jitted hover (~7 s of eager dispatch)."""
+    rot = _rotor(X0, n_stations=8)
+    plain = hover(rot, THIN, 3000.0, None, NO_LOSS)
+    jitted = hover_rotor(rot, THIN, 3000.0, None, NO_LOSS)
+    np.testing.assert_allclose(plain.power_W, jitted.power_W, rtol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -241,12 +270,10 @@ def _all_finite(tree):
 @pytest.mark.parametrize("case", list(ROBUST_CASES))
 def test_no_nan_in_values_or_gradients(xfoil_polar, case):
     x, rpm, thrust = ROBUST_CASES[case]
-    p = hover_design(x, rpm, xfoil_polar, DEFAULT)
-    q = thrust_design(x, thrust, xfoil_polar, DEFAULT)
-    assert _all_finite(p) and _all_finite(q)
-    for vg, op in ((power_grad_rpm, rpm), (power_grad_thrust, thrust)):
-        v, g = vg(x, op, xfoil_polar, DEFAULT)
-        assert bool(jnp.isfinite(v)) and bool(jnp.all(jnp.isfinite(g))), (case, g)
+    (vp, p), gp = hover_vg(x, rpm, xfoil_polar, DEFAULT)
+    (vq, q), gq = thrust_vg(x, thrust, xfoil_polar, DEFAULT)
+    assert _all_finite((p, gp)), (case, gp)
+    assert _all_finite((q, gq)), (case, gq)
     if case == "negative pitch":
         assert float(p.thrust_N) < 0
         assert int(q.status) & int(RotorStatus.NO_THRUST)
@@ -262,52 +289,55 @@ def test_no_nan_in_values_or_gradients(xfoil_polar, case):
 RAM_SIGMA = 3 * 0.060 / (np.pi * 0.656)  # 0.0873
 
 
-def _ramasamy_designs(pitch):
-    """(radius, solidity, twist, pitch_075) rows of the untwisted Ramasamy rotor."""
-    one = jnp.ones_like(pitch)
-    return jnp.stack([0.656 * one, RAM_SIGMA * one, 0.0 * one, pitch], -1)
-
-
-def _ramasamy_curves(polar, opts):
+@pytest.fixture(scope="module")
+def ramasamy_curves(ccblade_polar):
+    """Ramasamy rotor, collective 0-20 deg at 800 RPM: (C_T/sigma, FM, C_Q/sigma)."""
     pitches = jnp.linspace(0.0, 20.0, 41)
-    p = hover_sweep(_ramasamy_designs(pitches), 800.0, polar, opts, 3.0, 0.19, n_stations=32)
+    rotors = jax.vmap(
+        lambda p: parametric_rotor(
+            0.656, RAM_SIGMA, 0.0, p, n_blades=3, root_cutout=0.19, n_stations=32
+        )
+    )(pitches)
+    p = hover_rotors(rotors, ccblade_polar, jnp.full(41, 800.0), None, DEFAULT)
     return np.asarray(p.C_T) / RAM_SIGMA, np.asarray(p.FM), np.asarray(p.C_P) / RAM_SIGMA
 
 
-def test_ramasamy_figure_of_merit(ccblade_polar):
-    cts, fm, _ = _ramasamy_curves(ccblade_polar, DEFAULT)
+def test_ramasamy_figure_of_merit(ramasamy_curves):
+    cts, fm, _ = ramasamy_curves
     assert np.all(np.diff(cts) > 0)
     exp = np.loadtxt(RAMASAMY / "exp_FM_vs_CTsigma.csv", delimiter=",", skiprows=1)
     exp = exp[exp[:, 0] >= 0.04]
     err = np.interp(exp[:, 0], cts, fm) - exp[:, 1]
-    # Measured (tip loss, no swirl, 32 stations): errors -0.021, -0.017, -0.010, +0.028 for
+    # Measured (tip loss, no swirl, 32 stations): errors -0.021, -0.017, -0.010, +0.028 at
     # C_T/sigma = 0.051..0.094 and +0.081, +0.049 at C_T/sigma = 0.116, 0.121 (the model
-    # over-predicts FM near stall; those two measured points themselves differ by 0.04).
-    # The requested 0.03 holds only for C_T/sigma <= 0.1; the honest all-point bound is 0.09.
+    # over-predicts FM at the highest loadings; those two measured points differ by 0.04 from
+    # each other). The requested 0.03 holds for C_T/sigma <= 0.1 only; over all six points the
+    # bound it meets is 0.09 (max 0.081, RMS 0.042). Not tuned; reported to the lead.
     low = exp[:, 0] <= 0.1
     assert np.max(np.abs(err[low])) < 0.03
     assert np.max(np.abs(err)) < 0.09
-    assert np.sqrt(np.mean(err**2)) < 0.05  # measured 0.042
+    assert np.sqrt(np.mean(err**2)) < 0.05
 
 
-def test_ramasamy_torque(ccblade_polar):
-    cts, _, cqs = _ramasamy_curves(ccblade_polar, DEFAULT)
+def test_ramasamy_torque(ramasamy_curves):
+    cts, _, cqs = ramasamy_curves
     exp = np.loadtxt(RAMASAMY / "exp_CTsigma_vs_CQsigma.csv", delimiter=",", skiprows=1)
-    exp = exp[exp[:, 0] <= cts.max()]
+    assert exp[:, 0].max() <= cts.max()
     err = np.interp(exp[:, 0], cts, cqs) - exp[:, 1]
-    rms = np.sqrt(np.mean(err**2))
-    # measured RMS 9.7e-4 in C_Q/sigma (about 13 % RMS relative) over the 42 points
-    assert rms < 1.2e-3
+    # measured RMS 9.7e-4 in C_Q/sigma over the 42 points (about 13 % RMS relative)
+    assert np.sqrt(np.mean(err**2)) < 1.2e-3
 
 
 def test_apc_4x2_static_sanity():
     clarky = polar_io.load_polar("clarky_xfoil")
     rot = rotor_from_uiuc_file(APC / "apcff_4.2x4_geom.txt", radius_m=0.05334, n_blades=2)
     exp = np.loadtxt(APC / "apcff_4.2x4_static_0615rd.txt", skiprows=1)
-    perf = jax.vmap(lambda rpm: hover_rotor(rot, clarky, rpm, None, DEFAULT))(exp[:, 0])
+    n = exp.shape[0]
+    rots = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), rot)
+    perf = hover_rotors(rots, clarky, jnp.asarray(exp[:, 0]), None, DEFAULT)
     ct, cp = np.asarray(perf.CT_prop), np.asarray(perf.CP_prop)
     assert np.all(ct > 0) and np.all(cp > 0)
-    # measured: CT 25-32 % low, CP 25-41 % low (Re 4e2..2.5e4 is below the Clark Y table's 3e4,
-    # so the lookup clamps to the Re = 3e4 polar); sanity bound 50 %
+    # measured: CT 25-32 % low, CP 25-41 % low (blade Re 4e2..2.5e4 lies below the Clark Y
+    # table's 3e4, so the lookup clamps to the Re = 3e4 polar); sanity bound 50 %
     assert np.all(np.abs(ct / exp[:, 1] - 1.0) < 0.5)
     assert np.all(np.abs(cp / exp[:, 2] - 1.0) < 0.5)

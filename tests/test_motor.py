@@ -73,7 +73,9 @@ def test_power_table_reproduces_data_and_extrapolates():
     assert fine[0] == 0.0 and np.all(np.diff(fine) > 0)
     x0, xn = float(t.thrust_N[0]), float(t.thrust_N[-1])
     e = 1e-9
-    q = jnp.array([0.0, 5.0, 20.0, 46.0, 55.0, x0 * (1 - e), x0 * (1 + e), xn * (1 - e), xn * (1 + e)])
+    q = jnp.array(
+        [0.0, 5.0, 20.0, 46.0, 55.0, x0 * (1 - e), x0 * (1 + e), xn * (1 - e), xn * (1 + e)]
+    )
     g = np.asarray(jax.vmap(jax.grad(t.power_at))(q))
     assert np.all(np.isfinite(g)) and np.all(g[1:] > 0)
     # C1 at the table ends (the power-law continuation uses the end slope)
@@ -187,7 +189,9 @@ def test_jit_vmap_grad(kind):
     shaft = jnp.linspace(50.0, 500.0, 7)
     thrust = jnp.linspace(8.0, 44.0, 7)
     rpm = jnp.linspace(2000.0, 4200.0, 7)
-    plain = [electrical_power_W(motor, s, t, r, 24.0) for s, t, r in zip(shaft, thrust, rpm)]
+    plain = [
+        electrical_power_W(motor, s, t, r, 24.0) for s, t, r in zip(shaft, thrust, rpm, strict=True)
+    ]
     plain_P = np.array([float(p) for p, _ in plain])
     jitted = jax.jit(electrical_power_W)
     P_j, f_j = jitted(motor, shaft, thrust, rpm, 24.0)
@@ -197,9 +201,9 @@ def test_jit_vmap_grad(kind):
     np.testing.assert_allclose(P_j, plain_P, rtol=1e-13)
     np.testing.assert_allclose(P_v, plain_P, rtol=1e-13)
     assert list(np.asarray(f_j)) == list(np.asarray(f_v)) == [bool(f) for _, f in plain]
-    grads = jax.vmap(jax.grad(lambda s, t, r: electrical_power_W(motor, s, t, r, 24.0)[0], (0, 1, 2)))(
-        shaft, thrust, rpm
-    )
+    grads = jax.vmap(
+        jax.grad(lambda s, t, r: electrical_power_W(motor, s, t, r, 24.0)[0], (0, 1, 2))
+    )(shaft, thrust, rpm)
     assert all(np.all(np.isfinite(g)) for g in grads)
 
 
@@ -212,4 +216,6 @@ def test_vmap_over_model_parameters():
     circ = jax.vmap(lambda kv: CircuitMotor(kv, 0.12, 0.6))(kvs)
     P = jax.vmap(lambda m: electrical_power_W(m, 200.0, 10.0, 3000.0, 24.0)[0])(circ)
     for kv, p in zip(kvs, P, strict=True):
-        assert float(p) == pytest.approx(float(CircuitMotor(kv, 0.12, 0.6).operating_point(200.0, 3000.0)[2]))
+        assert float(p) == pytest.approx(
+            float(CircuitMotor(kv, 0.12, 0.6).operating_point(200.0, 3000.0)[2])
+        )

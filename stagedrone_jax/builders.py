@@ -1,0 +1,163 @@
+"""The one place where configuration meets physics: :class:`Config` -> model Modules."""
+
+from __future__ import annotations
+
+import pathlib
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from . import battery as battery_mod
+from . import motor as motor_mod
+from .bemt import Atmosphere, BemtOptions
+from .config import Config, ConfigError
+from .polar import Polar
+from .polar_io import load_polar
+from .rotor import Rotor, parametric_rotor, rotor_from_uiuc_file
+from .staging import Vehicle
+
+BUILTIN_MOTOR_TABLES = {
+    "tmotor_mn7005_kv230_p24x7.2_6s": motor_mod.mn7005_power_table,
+}
+
+
+class Models(eqx.Module):
+    """Everything a case needs, as PyTrees (rotor, polar, motor, pack, vehicle, air)."""
+
+    rotor: Rotor
+    polar: Polar
+    atmosphere: Atmosphere
+    options: BemtOptions
+    vehicle: Vehicle
+    motor: motor_mod.Motor
+    pack: battery_mod.PackMassModel
+
+
+def _err(cfg: Config, key: str, message: str) -> ConfigError:
+    return ConfigError(str(cfg.source_path or "<config>"), key, message)
+
+
+def build_rotor(cfg: Config) -> Rotor:
+    r = cfg.rotor
+    if r.geometry_file:
+        return rotor_from_uiuc_file(
+            r.geometry_file, radius_m=r.radius_m, n_blades=r.n_blades, n_stations=r.n_stations
+        )
+    return parametric_rotor(
+        r.radius_m,
+        r.solidity,
+        r.twist_deg,
+        r.pitch_075_deg,
+        root_pitch_deg=r.root_pitch_deg,
+        n_blades=r.n_blades,
+        root_cutout=r.root_cutout,
+        taper_ratio=r.taper_ratio,
+        n_stations=r.n_stations,
+    )
+
+
+def build_polar(cfg: Config) -> Polar:
+    try:
+        polar = load_polar(cfg.rotor.airfoil)
+    except ValueError as exc:  # includes PolarFileError
+        raise _err(cfg, "rotor.airfoil", f"rotor.airfoil = {cfg.rotor.airfoil!r}: {exc}") from None
+    if cfg.rotor.cd_offset:
+        polar = polar.with_cd_offset(cfg.rotor.cd_offset)
+    return polar
+
+
+def build_motor(cfg: Config) -> motor_mod.Motor:
+    m = cfg.motor
+    limits = {
+        k: v
+        for k, v in (
+            ("max_current_A", m.max_current_A),
+            ("max_power_W", m.max_power_W),
+            ("max_thrust_N", m.max_thrust_N),
+        )
+        if v is not None
+    }
+    scale = m.efficiency_scale
+    if m.model == "constant":
+        return motor_mod.EfficiencyTable.constant(min(m.efficiency * scale, 1.0), **limits)
+    if m.model == "circuit":
+        return motor_mod.CircuitMotor(
+            kv_rpm_per_V=m.kv_rpm_per_V,
+            resistance_ohm=m.resistance_ohm,
+            no_load_current_A=m.no_load_current_A,
+            **limits,
+        )
+    try:
+        if m.model == "power_table":
+            if m.table_file in BUILTIN_MOTOR_TABLES:
+                table = BUILTIN_MOTOR_TABLES[m.table_file](**limits)
+            else:
+                table = motor_mod.load_power_table(m.table_file, **limits)
+            if scale != 1.0:
+                table = motor_mod.PowerTable(
+                    thrust_N=table.thrust_N,
+                    power_W=table.power_W / scale,
+                    max_current_A=table.max_current_A,
+                    max_power_W=table.max_power_W,
+                    max_thrust_N=table.max_thrust_N,
+                )
+            return table
+        if not pathlib.Path(m.table_file).is_file():
+            raise ValueError(f"no such file; builtin tables: {', '.join(BUILTIN_MOTOR_TABLES)}")
+        table = motor_mod.load_efficiency_table(m.table_file, **limits)
+        return motor_mod.EfficiencyTable(
+            thrust_N=table.thrust_N,
+            efficiency=jnp.minimum(table.efficiency * scale, 1.0),
+            max_current_A=table.max_current_A,
+            max_power_W=table.max_power_W,
+            max_thrust_N=table.max_thrust_N,
+        )
+    except (ValueError, OSError) as exc:
+        raise _err(cfg, "motor.table_file", f"motor.table_file = {m.table_file!r}: {exc}") from None
+
+
+def build_pack(cfg: Config) -> battery_mod.PackMassModel:
+    b = cfg.battery
+    if b.model == "paper":
+        pack = battery_mod.paper_pack_model(b.cells)
+    elif b.model == "energy_density":
+        pack = battery_mod.energy_density_pack_model(b.energy_density_Wh_kg, cells=b.cells)
+    else:
+        try:
+            models = battery_mod.load_models(b.model)
+        except (ValueError, OSError) as exc:
+            raise _err(cfg, "battery.model", f"battery.model = {b.model!r}: {exc}") from None
+        if b.cells not in models:
+            raise _err(
+                cfg,
+                "battery.cells",
+                f"battery.cells = {b.cells}: the fitted file {b.model} has models for "
+                f"{sorted(models)} cells only",
+            )
+        pack = models[b.cells]
+    return eqx.tree_at(lambda p: p.cell_voltage_V, pack, jnp.asarray(b.cell_voltage_V, float))
+
+
+def build_models(cfg: Config) -> Models:
+    """Turn a validated config into the model PyTrees."""
+    v = cfg.vehicle
+    a = cfg.atmosphere
+    return Models(
+        rotor=build_rotor(cfg),
+        polar=build_polar(cfg),
+        atmosphere=Atmosphere(
+            jnp.asarray(a.density_kg_m3, float),
+            jnp.asarray(a.viscosity_Pa_s, float),
+            jnp.asarray(a.speed_of_sound_m_s, float),
+        ),
+        options=BemtOptions(
+            tip_loss=cfg.rotor.tip_loss, hub_loss=cfg.rotor.hub_loss, swirl=cfg.rotor.swirl
+        ),
+        vehicle=Vehicle(
+            takeoff_mass_kg=jnp.asarray(v.takeoff_mass_kg, float),
+            battery_budget_kg=jnp.asarray(v.battery_budget, float),
+            n_rotors=jnp.asarray(float(v.n_rotors)),
+        ),
+        motor=build_motor(cfg),
+        pack=build_pack(cfg),
+    )
