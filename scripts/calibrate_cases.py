@@ -49,8 +49,13 @@ def best_pitch(name):
     @jax.jit
     def fm(p):
         rot = parametric_rotor(
-            r.radius_m, r.solidity, r.twist_deg, p, n_blades=r.n_blades,
-            root_cutout=r.root_cutout, n_stations=r.n_stations,
+            r.radius_m,
+            r.solidity,
+            r.twist_deg,
+            p,
+            n_blades=r.n_blades,
+            root_cutout=r.root_cutout,
+            n_stations=r.n_stations,
         )
         return hover_at_thrust(rot, m.polar, thrust, m.atmosphere, m.options).FM
 
@@ -82,8 +87,12 @@ def main():
     p0 = doc["best_stages_detail"][0]["power_W"]
     eta_j = round(eta0 * p0 / 159.0, 4)
     for name, eta in [
-        ("paper_7kg", eta7), ("paper_15kg", eta7), ("paper_25kg", eta7),
-        ("m300_payload", eta_m), ("m300_no_payload", eta_m), ("jain2020_verification", eta_j),
+        ("paper_7kg", eta7),
+        ("paper_15kg", eta7),
+        ("paper_25kg", eta7),
+        ("m300_payload", eta_m),
+        ("m300_no_payload", eta_m),
+        ("jain2020_verification", eta_j),
     ]:
         if eta > 1.0:
             print(f"WARNING {name}: calibrated efficiency {eta} > 1, capped at 1.0")

@@ -21,6 +21,7 @@ jax.config.update("jax_enable_x64", True)
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import matplotlib  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -66,6 +67,9 @@ def ramasamy_sweep(polar: Polar, opts: BemtOptions, n_stations=32, n_pitch=81):
 
 def ramasamy_errors(curve, exp_fm, exp_cq):
     cts, fm, cqs = curve
+    # score the attached-flow branch only: past stall C_T can fall again (curve folds back)
+    k = int(np.argmax(cts)) + 1
+    cts, fm, cqs = cts[:k], fm[:k], cqs[:k]
     m = exp_fm[:, 0] >= FM_CUT
     fm_err = np.interp(exp_fm[m, 0], cts, fm) - exp_fm[m, 1]
     cq_err = np.interp(exp_cq[:, 0], cts, cqs) - exp_cq[:, 1]
@@ -168,6 +172,8 @@ def main():
         ax.loglog(ns[:-1], np.abs(v[:-1, 0] / ref[0] - 1), "o-", label=f"C_T, {key}")
         ax.loglog(ns[:-1], np.abs(v[:-1, 1] / ref[1] - 1), "s--", label=f"C_P, {key}")
     ax.set(xlabel="Gauss-Legendre stations", ylabel="relative error vs 128 stations")
+    ax.set_xticks(ns[:-1], [str(k) for k in ns[:-1]])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_title("Ramasamy rotor at 10 deg collective")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
@@ -211,6 +217,7 @@ def main():
     for key, v in curves.items():
         ax.plot(thetas, v, "o-", ms=3, label=key)
     ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_yscale("log")
     ax.set(xlabel="tip pitch [deg] (theta = theta_tip / r, or constant)", ylabel="P / P_ideal")
     ax.set_title("momentum-theory limit (annulus 0.3R..R, thin-airfoil lift)")
     ax.grid(alpha=0.3)
@@ -279,7 +286,7 @@ def write_markdown(results, exp_fm, apc, apc_res, ns, conv, ideal_rows, curves):
         "constant +0.014 offset (no Re or stall-onset effect is in a single-Re table), and to the",
         "absence of a wake-contraction/non-uniform-inflow correction beyond",
         "Prandtl's. Swirl changes",
-        "FM by under 0.01; dropping the tip loss raises FM by 0.02-0.04. The",
+        "FM by under 0.01; dropping the tip loss raises FM by 0.01-0.04. The",
         "CI test asserts 0.03 for",
         "C_T/sigma <= 0.1 and 0.09 over all points (RMS < 0.05); the lead decides on any change.",
         "",

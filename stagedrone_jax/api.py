@@ -28,7 +28,7 @@ from .staging import (
 
 
 def make_propulsion(models: Models, n_samples: int = 24, degree: int = 10) -> Propulsion:
-    """Power curve over the thrusts a mission can need (half the dry weight to 105 % of take-off)."""
+    """Power curve over the thrusts a mission needs (half the dry weight to 105 % of take-off)."""
     veh = models.vehicle
     t_lo = 0.5 * veh.dry_mass_kg * G0 / veh.n_rotors
     t_hi = 1.05 * veh.takeoff_mass_kg * G0 / veh.n_rotors

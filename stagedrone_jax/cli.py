@@ -65,7 +65,9 @@ def cmd_rotor(args) -> int:
         if not args.radius_m > 0:
             raise UserError(f"--radius-m = {args.radius_m}: must be > 0")
         try:
-            rotor = rotor_from_uiuc_file(args.geometry, radius_m=args.radius_m, n_blades=args.blades)
+            rotor = rotor_from_uiuc_file(
+                args.geometry, radius_m=args.radius_m, n_blades=args.blades
+            )
             polar = load_polar(args.polar)
         except ValueError as exc:
             raise UserError(str(exc)) from None
@@ -217,7 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_reproduce)
 
     fb = sub.add_parser("fit-battery", help="fit pack mass vs capacity per cell count")
-    fb.add_argument("catalogue", help="CSV catalogue (droneapp ';' format or cells,capacity_mAh,mass_g)")
+    fb.add_argument(
+        "catalogue", help="CSV catalogue (droneapp ';' format or cells,capacity_mAh,mass_g)"
+    )
     fb.add_argument("--out", required=True, help="folder for battery_models.json and the plot")
     fb.add_argument("--force", action="store_true", help="overwrite existing outputs")
     fb.set_defaults(func=cmd_fit_battery)

@@ -5,8 +5,10 @@ power (and RPM) does this rotor need to hover at thrust T?". Solving RPM by BEMT
 is exact but costs ~10 BEMT passes per stage. Instead we run BEMT once at ``n_samples`` RPMs
 spanning the thrust range (one vmapped pass, no RPM solve), and fit ln P and ln RPM as Chebyshev
 series in ln T by least squares. For hover ln P(ln T) is nearly linear (slope 1.5 at constant FM),
-so a degree-10 series reproduces the direct RPM solve to ~1e-7 relative (tested in
-tests/test_staging.py against :func:`stagedrone_jax.bemt.hover_at_thrust`). The fit is a pure
+so a degree-10 series reproduces the direct RPM solve to rounding for Re-independent polars
+(tested in tests/test_staging.py against :func:`stagedrone_jax.bemt.hover_at_thrust`).
+KNOWN DEFECT: with the Re-dependent default polar the fit differs from the direct solve by up to
+~1e-2 relative (strict xfail in tests/test_staging.py; cause not yet found). The fit is a pure
 function of the BEMT samples, so gradients with respect to the design flow through it exactly.
 """
 

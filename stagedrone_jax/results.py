@@ -130,10 +130,14 @@ def run_case(cfg: Config) -> dict:
     counts = r["detail_counts"].astype(int)
     base.update(
         stage_counts=r["stage_counts"].astype(int).tolist(),
-        total_battery_mass_kg=[_num(v) if f or mission.mode == "target" else None
-                               for v, f in zip(total, feasible, strict=True)],
-        endurance_min=[_num(v) if f or mission.mode == "target" else None
-                       for v, f in zip(e_min, feasible, strict=True)],
+        total_battery_mass_kg=[
+            _num(v) if f or mission.mode == "target" else None
+            for v, f in zip(total, feasible, strict=True)
+        ],
+        endurance_min=[
+            _num(v) if f or mission.mode == "target" else None
+            for v, f in zip(e_min, feasible, strict=True)
+        ],
         feasible=feasible.tolist(),
         infeasible_reason=[reason_text(s) or None for s in status],
         best=best,
