@@ -13,6 +13,7 @@ the numbers in stagedrone_jax/configs/*.toml in place, comments untouched).
    endurance with the reported gains +122 % and +127 %.
 """
 
+import dataclasses
 import pathlib
 import re
 
@@ -23,10 +24,9 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from stagedrone_jax.bemt import hover_at_thrust  # noqa: E402
-from stagedrone_jax.builders import build_models  # noqa: E402
+from stagedrone_jax.builders import build_models, build_rotor  # noqa: E402
 from stagedrone_jax.config import load_config  # noqa: E402
 from stagedrone_jax.results import run_case  # noqa: E402
-from stagedrone_jax.rotor import parametric_rotor  # noqa: E402
 from stagedrone_jax.staging import G0  # noqa: E402
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "stagedrone_jax" / "configs"
@@ -48,15 +48,7 @@ def best_pitch(name):
 
     @jax.jit
     def fm(p):
-        rot = parametric_rotor(
-            r.radius_m,
-            r.solidity,
-            r.twist_deg,
-            p,
-            n_blades=r.n_blades,
-            root_cutout=r.root_cutout,
-            n_stations=r.n_stations,
-        )
+        rot = build_rotor(dataclasses.replace(cfg, rotor=dataclasses.replace(r, pitch_075_deg=p)))
         return hover_at_thrust(rot, m.polar, thrust, m.atmosphere, m.options).FM
 
     grid = np.arange(0.0, 25.01, 0.5)

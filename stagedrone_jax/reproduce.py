@@ -34,14 +34,6 @@ def _row(what, paper, ours, goal=""):
     return f"| {what} | {fmt(paper)} | {fmt(ours)} | {gap} | {goal} |"
 
 
-def _first_rise(doc):
-    """Stage count after which total battery mass rises (target) / endurance falls (max)."""
-    key = "endurance_min" if doc["mode"] == "max_endurance" else "total_battery_mass_kg"
-    vals = doc[key]
-    b = doc["best"]["stages"]
-    return b, (vals[b] if b is not None and b < len(vals) else None)
-
-
 def reproduce(out_dir, progress: bool = True) -> pathlib.Path:
     out_dir = pathlib.Path(out_dir)
     docs = {}

@@ -66,14 +66,14 @@ def bracketed_root(f: Callable, lo, hi, n_iter: int = 30):
     Differentiable with respect to everything ``f`` closes over, by implicit differentiation.
     Returns ``(x, bracketed)``: ``bracketed`` is False when f has the same sign at both ends.
     """
-    ok = (lax.stop_gradient(f(lo)) * lax.stop_gradient(f(hi))) <= 0.0
-    x = lax.custom_root(
-        f,
-        0.5 * (lo + hi),
-        lambda g, x0: illinois(g, lax.stop_gradient(lo), lax.stop_gradient(hi), n_iter)[0],
-        _scalar_tangent_solve,
-    )
-    return x, ok
+
+    def solve(g, x0):
+        x, ok = illinois(g, lax.stop_gradient(lo), lax.stop_gradient(hi), n_iter)
+        # the bracket flag rides along as aux; a float, since custom_root's JVP cannot carry bool
+        return x, ok.astype(x.dtype)
+
+    x, ok = lax.custom_root(f, 0.5 * (lo + hi), solve, _scalar_tangent_solve, has_aux=True)
+    return x, lax.stop_gradient(ok) > 0.5
 
 
 def _scalar_tangent_solve(g, y):
