@@ -951,10 +951,11 @@ def _markdown(out: dict) -> str:
         f"Machine: {m['cpu_model']}, {m['cpu_count']} cores (affinity {m['sched_affinity']}), "
         f"Python {m['python']}, JAX {m['jax']} / jaxlib {m['jaxlib']}, CPU backend. "
         f"Load average at start {m['loadavg_start'][0]:.2f}, at end {m['loadavg_end'][0]:.2f}"
-        " (1 min)"
+        " (1 min; the end figure includes this benchmark's own worker processes, which use up to"
+        " every core)"
         + (
-            " - **the machine was shared during this run; timings are noisy and pessimistic**."
-            if max(m["loadavg_start"][0], m["loadavg_end"][0]) > 1.0
+            " - **the machine was busy when this run started; timings are noisy and pessimistic**."
+            if m["loadavg_start"][0] > 1.0
             else "."
         ),
         "",

@@ -139,11 +139,22 @@ def _element(theta, r, chord_R, n_blades, root_cutout, re_scale, polar: Polar, o
         return 4.0 * F * r * s * jnp.abs(s) - 0.5 * sigma_r * cn
 
     hi_ang = jnp.pi / 2 - 1e-3
-    g0 = residual(jnp.asarray(_EPS_ANGLE, theta.dtype))
-    positive = jax.lax.stop_gradient(g0) < 0.0
+    # the residual at 0+ (which side the root is on) and at both far ends, by one copy of the
+    # residual in a 3-step loop instead of three copies (compile time: benchmarks/NOTES.md 8)
+    ends = jnp.asarray([_EPS_ANGLE, -hi_ang, hi_ang], theta.dtype)
+
+    def end_value(k, g):
+        return g.at[k].set(residual(ends[k]))
+
+    g_eps, g_neg, g_pos = jax.lax.stop_gradient(
+        jax.lax.fori_loop(0, 3, end_value, jnp.zeros(3, theta.dtype))
+    )
+    positive = g_eps < 0.0
     lo = jnp.where(positive, _EPS_ANGLE, -hi_ang)
     hi = jnp.where(positive, hi_ang, _EPS_ANGLE)
-    phi, ok = bracketed_root(residual, lo, hi, opts.n_iter)
+    g_lo = jnp.where(positive, g_eps, g_neg)
+    g_hi = jnp.where(positive, g_pos, g_eps)
+    phi, ok = bracketed_root(residual, lo, hi, opts.n_iter, g_lo, g_hi)
     F, c, s, alpha, cl, cd, cn, ct = aero(phi)
     if opts.swirl:
         kappa = sigma_r * ct / (8.0 * F * r * _safe_abs_floor(s, 1e-6) * jnp.maximum(c, 1e-6))

@@ -166,13 +166,13 @@ class Losses(eqx.Module):
     def esc_efficiency_at(self, motor_current_A) -> Array:
         """ESC efficiency at a motor current [A] (monotone C1 cubic in the load, clamped)."""
         const = jnp.all(self.esc_efficiency == self.esc_efficiency[0])
-        load = _f(motor_current_A) / self.esc_rated_current_A
+        load = _f(motor_current_A) * (1.0 / self.esc_rated_current_A)
         table = _clamped_interp(self.esc_load_fraction, self.esc_efficiency, load)
         return jnp.where(const, self.esc_efficiency[0], table)
 
     def battery_power_per_rotor_W(self, motor_power_W, n_rotors, volts) -> Array:
         """Battery power per rotor [W]: motor power / eta_esc + a share of the hotel power."""
-        eta = self.esc_efficiency_at(motor_power_W / volts)
+        eta = self.esc_efficiency_at(motor_power_W * (1.0 / volts))
         return motor_power_W / eta + self.hotel_power_W / n_rotors
 
 
@@ -209,7 +209,12 @@ def stage_battery(losses: Losses, motor_power_W, duration_h, is_last, n_rotors, 
     """
     p_rotor = losses.battery_power_per_rotor_W(motor_power_W, n_rotors, volts)
     t_eff = duration_h + jnp.where(is_last, losses.reserve_h, 0.0)
-    frac = losses.usable_fraction * (1.0 - jnp.where(is_last, losses.reserve_fraction, 0.0))
+    # the two usable fractions and their reciprocals are per-vehicle scalars: selecting between
+    # them keeps divisions (the costly arithmetic of the stage step) out of the per-stage work
+    frac_all = losses.usable_fraction
+    frac_last = losses.usable_fraction * (1.0 - losses.reserve_fraction)
+    frac = jnp.where(is_last, frac_last, frac_all)
+    inv_frac = jnp.where(is_last, 1.0 / frac_last, 1.0 / frac_all)
     timed = t_eff > 0
     t_safe = jnp.where(timed, t_eff, 1.0)
     # capacity-scaled resistance: drop = I * cells * rho / C_Ah = cells * rho * frac / t_eff
@@ -219,10 +224,13 @@ def stage_battery(losses: Losses, motor_power_W, duration_h, is_last, n_rotors, 
     v_open = volts - scaled_drop
     power = p_rotor * n_rotors
     v_term, power_ok = _terminal_voltage(v_open, cells * losses.cell_resistance_ohm, power)
-    capacity = 1000.0 * p_rotor * t_eff * n_rotors / v_term / frac
-    current = power / v_term
+    inv_v = 1.0 / v_term
+    capacity = (1000.0 * p_rotor * t_eff * n_rotors) * inv_v * inv_frac
+    current = power * inv_v
     cap_ah = capacity * 1e-3
     c_rate = jnp.where(cap_ah > 0, current / jnp.where(cap_ah > 0, cap_ah, 1.0), 0.0)
+    # the pack is sized to last t_eff at this current, so I / C_Ah = frac / t_eff whatever the
+    # power: the limit test needs no division (c_rate above is the same value, for reports)
     return dict(
         capacity_mAh=capacity,
         battery_power_W=power,
@@ -230,7 +238,7 @@ def stage_battery(losses: Losses, motor_power_W, duration_h, is_last, n_rotors, 
         current_A=current,
         c_rate_per_h=c_rate,
         power_ok=power_ok | ~timed,
-        c_rate_ok=(c_rate <= losses.max_c_rate_per_h) | ~timed,
+        c_rate_ok=(frac <= losses.max_c_rate_per_h * t_eff) | ~timed,
     )
 
 

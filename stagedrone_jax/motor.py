@@ -272,7 +272,7 @@ def limits_exceeded(motor: Motor, power_W, thrust_N, voltage_V) -> Array:
     """True where battery current ``power_W / voltage_V`` [A], ``power_W`` [W] or ``thrust_N`` [N]
     exceed the motor's ``max_current_A``, ``max_power_W`` or ``max_thrust_N``."""
     P, T, V = _f(power_W), _f(thrust_N), _f(voltage_V)
-    current = P / jnp.where(V > 0, V, 1.0)
+    current = P * (1.0 / jnp.where(V > 0, V, 1.0))
     return (
         (current > motor.max_current_A)
         | (P > motor.max_power_W)

@@ -13,6 +13,7 @@ Readers for XFOIL/xflr5 and CCBlade-style files, and post-stall (Viterna) extens
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -162,8 +163,14 @@ def _catmull_rom_weights(t):
 def lookup(polar: Polar, alpha_rad, re) -> tuple[Array, Array]:
     """Smooth (C1) bicubic lookup of (cl, cd); alpha wraps periodically, Re is clamped.
 
-    One gather of the 4 x 4 patch of knots around the point, then a weighted sum (keeps the
-    compiled graph small: this sits inside every BEMT residual evaluation).
+    Elementwise over any shape of ``alpha_rad`` / ``re``: cl and cd are read together as one
+    complex table cl + i cd, each of the 4 x 4 knots of the patch around a point is one scalar
+    gather from it, and the Catmull-Rom weighted sum is written out in plain multiply-adds.
+    Every array in it then has the shape of the query, so XLA fuses the whole lookup into one
+    loop. (The earlier form gathered a (2, 4, 4) real patch per point and contracted it with
+    ``einsum``: 185 ns per vmapped lookup on one core against 28 ns for 32 real scalar gathers,
+    and fewer still with 16 complex ones; benchmarks/NOTES.md section 8. The forms agree to
+    rounding, tests/test_kernels.py.)
     """
     n_a = polar.n_alpha
     n_r = polar.n_re
@@ -171,22 +178,29 @@ def lookup(polar: Polar, alpha_rad, re) -> tuple[Array, Array]:
     alpha_rad = jnp.asarray(alpha_rad, dtype)
     u = (alpha_rad + jnp.pi) * (n_a / (2.0 * jnp.pi))
     i0 = jnp.floor(u)
-    wa = jnp.stack(_catmull_rom_weights(u - i0))  # (4,)
-    ia = jnp.mod(i0.astype(jnp.int32) + _OFFSETS, n_a)  # (4,)
+    wa = _catmull_rom_weights(u - i0)
+    i0 = i0.astype(jnp.int32)
+    ia = [jnp.mod(i0 + k, n_a) for k in _OFFSETS.tolist()]  # periodic in alpha
     if n_r == 1:
-        patch = jnp.stack([polar.cl[0], polar.cd[0]])[:, ia]  # (2, 4)
-        out = patch @ wa
-        return out[0], out[1]
-    log_re = jnp.log10(jnp.maximum(jnp.asarray(re, dtype), 1.0))
-    v = (log_re - polar.log10_re_min) / polar.dlog10_re
-    v = jnp.clip(v, 0.0, n_r - 1.0)
-    j0 = jnp.clip(jnp.floor(v), 0, n_r - 2)
-    wr = jnp.stack(_catmull_rom_weights(v - j0))  # (4,)
-    jr = jnp.clip(j0.astype(jnp.int32) + _OFFSETS, 0, n_r - 1)
-    table = jnp.stack([polar.cl, polar.cd])  # (2, n_r, n_a)
-    patch = table[:, jr[:, None], ia[None, :]]  # (2, 4, 4)
-    out = jnp.einsum("kij,i,j->k", patch, wr, wa)
-    return out[0], out[1]
+        rows = [ia]
+        wr = (1.0,)
+    else:
+        log_re = jnp.log10(jnp.maximum(jnp.asarray(re, dtype), 1.0))
+        v = (log_re - polar.log10_re_min) / polar.dlog10_re
+        v = jnp.clip(v, 0.0, n_r - 1.0)
+        j0 = jnp.clip(jnp.floor(v), 0, n_r - 2)
+        wr = _catmull_rom_weights(v - j0)
+        j0 = j0.astype(jnp.int32)
+        offs = [jnp.clip(j0 + k, 0, n_r - 1) * n_a for k in _OFFSETS.tolist()]  # Re clamped
+        rows = [[o + a for a in ia] for o in offs]
+    flat = jax.lax.complex(polar.cl, polar.cd).reshape(-1)
+    acc = 0.0
+    for w_row, row in zip(wr, rows, strict=True):
+        knots = [flat.at[k].get(mode="promise_in_bounds") for k in row]
+        acc = acc + w_row * (
+            wa[0] * knots[0] + wa[1] * knots[1] + wa[2] * knots[2] + wa[3] * knots[3]
+        )
+    return jnp.real(acc), jnp.imag(acc)
 
 
 _OFFSETS = np.array([-1, 0, 1, 2], dtype=np.int32)

@@ -46,26 +46,40 @@ class PowerCurve(eqx.Module):
     def thrust_range_N(self):
         return jnp.exp(self.log_thrust_lo), jnp.exp(self.log_thrust_hi)
 
-    def __call__(self, thrust_N):
-        """(shaft power [W], rpm, in_range) at ``thrust_N``; outside the sampled range the series
-        is evaluated at the nearest end and ``in_range`` is False."""
+    def log_eval(self, thrust_N):
+        """(ln thrust, ln shaft power [W], ln rpm, in_range) at ``thrust_N``: the series before
+        the exponentials (the stage step tests the blade loading in logs and needs no rpm)."""
         t = jnp.asarray(thrust_N)
         safe_t = jnp.where(t > 0, t, 1.0)
         x = jnp.log(safe_t)
         lo, hi = self.log_thrust_lo, self.log_thrust_hi
         in_range = (t > 0) & (x >= lo - 1e-9) & (x <= hi + 1e-9)
-        u = jnp.clip((2.0 * x - (lo + hi)) / (hi - lo), -1.0, 1.0)
-        return (
-            jnp.exp(chebval(u, self.coef_log_power)),
-            jnp.exp(chebval(u, self.coef_log_rpm)),
-            in_range,
-        )
+        # one reciprocal per curve instead of a division per query (divisions are the costly
+        # arithmetic in the stage step: benchmarks/NOTES.md section 8)
+        u = jnp.clip((2.0 * x - (lo + hi)) * (1.0 / (hi - lo)), -1.0, 1.0)
+        return x, chebval(u, self.coef_log_power), chebval(u, self.coef_log_rpm), in_range
+
+    def __call__(self, thrust_N):
+        """(shaft power [W], rpm, in_range) at ``thrust_N``; outside the sampled range the series
+        is evaluated at the nearest end and ``in_range`` is False."""
+        _, log_p, log_n, in_range = self.log_eval(thrust_N)
+        return jnp.exp(log_p), jnp.exp(log_n), in_range
+
+    def _loading_scale(self, rpm):
+        """rho A (Omega R)^2 sigma: the thrust at C_T / sigma = 1 [N]."""
+        v_tip = rpm * (2.0 * jnp.pi / 60.0) * self.radius_m
+        q = self.density_kg_m3 * jnp.pi * self.radius_m**2 * v_tip**2
+        return q * self.solidity
 
     def ct_over_sigma(self, thrust_N, rpm):
         """Blade loading C_T / sigma at a thrust and RPM."""
-        v_tip = rpm * (2.0 * jnp.pi / 60.0) * self.radius_m
-        q = self.density_kg_m3 * jnp.pi * self.radius_m**2 * v_tip**2
-        return thrust_N / (q * self.solidity)
+        return thrust_N / self._loading_scale(rpm)
+
+    def loading_exceeds_log(self, log_thrust, log_rpm, limit):
+        """``ct_over_sigma(T, rpm) > limit`` (``limit`` > 0, inf = none) from ln T and ln rpm
+        (:meth:`log_eval`), as ln T - 2 ln rpm > ln(limit * rho A (Omega R / rpm)^2 sigma): no
+        division and no rpm (tests/test_kernels.py)."""
+        return log_thrust - 2.0 * log_rpm > jnp.log(limit * self._loading_scale(1.0))
 
 
 def chebval(u, coef):

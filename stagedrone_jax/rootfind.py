@@ -21,16 +21,17 @@ import jax.numpy as jnp
 from jax import lax
 
 
-def illinois(f: Callable, lo, hi, n_iter: int):
+def illinois(f: Callable, lo, hi, n_iter: int, f_lo=None, f_hi=None):
     """Fixed-iteration Illinois root search of ``f`` on [lo, hi] (no derivatives flow through).
 
     Returns ``(x, bracketed)``; ``bracketed`` is False when f(lo), f(hi) have the same sign, in
-    which case x is the end with the smaller |f|.
+    which case x is the end with the smaller |f|. ``f_lo`` / ``f_hi``: f at the ends, when the
+    caller has them already.
     """
     lo = jnp.asarray(lo)
     hi = jnp.asarray(hi)
-    flo = f(lo)
-    fhi = f(hi)
+    flo = f(lo) if f_lo is None else f_lo
+    fhi = f(hi) if f_hi is None else f_hi
     bracketed = (flo * fhi) <= 0.0
 
     def body(_, state):
@@ -60,15 +61,19 @@ def illinois(f: Callable, lo, hi, n_iter: int):
     return jnp.where(bracketed, x, fallback), bracketed
 
 
-def bracketed_root(f: Callable, lo, hi, n_iter: int = 30):
+def bracketed_root(f: Callable, lo, hi, n_iter: int = 30, f_lo=None, f_hi=None):
     """Root of scalar ``f`` (closing over any differentiable parameters) on [lo, hi].
 
     Differentiable with respect to everything ``f`` closes over, by implicit differentiation.
     Returns ``(x, bracketed)``: ``bracketed`` is False when f has the same sign at both ends.
+    ``f_lo`` / ``f_hi``: optional values of f at the ends, used only to start the search (no
+    derivatives flow through them).
     """
+    f_lo = None if f_lo is None else lax.stop_gradient(f_lo)
+    f_hi = None if f_hi is None else lax.stop_gradient(f_hi)
 
     def solve(g, x0):
-        x, ok = illinois(g, lax.stop_gradient(lo), lax.stop_gradient(hi), n_iter)
+        x, ok = illinois(g, lax.stop_gradient(lo), lax.stop_gradient(hi), n_iter, f_lo, f_hi)
         # the bracket flag rides along as aux; a float, since custom_root's JVP cannot carry bool
         return x, ok.astype(x.dtype)
 

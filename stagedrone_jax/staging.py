@@ -129,8 +129,9 @@ def _stage(
     losses = prop.losses
     n_rot = vehicle.n_rotors
     volts = prop.pack.nominal_voltage_V
-    thrust = weight * g / n_rot
-    shaft, rpm, in_range = prop.curve(thrust)
+    thrust = weight * (g / n_rot)
+    log_t, log_p, log_n, in_range = prop.curve.log_eval(thrust)
+    shaft, rpm = jnp.exp(log_p), jnp.exp(log_n)  # rpm: only a circuit motor and details use it
     p_elec, limit = electrical_power_W(prop.motor, shaft, thrust, rpm, volts)
     bat = stage_battery(losses, p_elec, t_h, is_last, n_rot, volts, prop.pack.cells)
     capacity = jnp.where(on, bat["capacity_mAh"], 0.0)
@@ -138,7 +139,7 @@ def _stage(
     if has_offsets:
         fitted = jnp.maximum(fitted + offset, 0.5 * fitted)
     pack = jnp.where(on, fitted + losses.pack_hardware_kg, 0.0)
-    stall = prop.curve.ct_over_sigma(thrust, rpm) > vehicle.stall_ct_over_sigma
+    stall = prop.curve.loading_exceeds_log(log_t, log_n, vehicle.stall_ct_over_sigma)
     status = (
         jnp.where(limit, int(StageStatus.MOTOR_LIMIT), 0)
         | jnp.where(stall, int(StageStatus.STALL), 0)
@@ -247,25 +248,27 @@ def _paired_sweep_target(endurance_h, vehicle, prop, max_stages: int, pack_offse
         t_b = endurance_h / nb
 
         def step(carry, k):
-            w, tot_a, st_a, tot_b, st_b = carry
+            # one running (total, status) pair: where lane B starts (k == na) lane A's sums are
+            # parked in (tot_a, st_a) and the running pair restarts from zero. Each stage's pack
+            # mass and status then feed one sum each (two per-lane sums made XLA compute them
+            # twice), added in the masked form's order.
+            w, tot, st, tot_a, st_a = carry
+            start_b = k == na
+            w = jnp.where(start_b, w0, w)  # lane B starts again from take-off mass
+            tot_a = jnp.where(start_b, tot, tot_a)
+            st_a = jnp.where(start_b, st, st_a)
+            tot = jnp.where(start_b, 0.0, tot)
+            st = jnp.where(start_b, 0, st)
             in_a = k < na
-            w = jnp.where(k == na, w0, w)  # lane B starts again from take-off mass
             pos = jnp.where(in_a, k, k - na)
             is_last = (k == na - 1) | (k == M - 1)
             t_h = jnp.where(in_a, t_a, t_b)
             w_next, out = _stage(w, t_h, True, is_last, offsets[pos], veh, prop, G0, has_offsets)
-            pack, s = out.pack_mass_kg, out.status
-            carry = (
-                w_next,
-                tot_a + jnp.where(in_a, pack, 0.0),
-                st_a | jnp.where(in_a, s, 0),
-                tot_b + jnp.where(in_a, 0.0, pack),
-                st_b | jnp.where(in_a, 0, s),
-            )
-            return carry, None
+            return (w_next, tot + out.pack_mass_kg, st | out.status, tot_a, st_a), None
 
         none = jnp.zeros((), jnp.int32)
-        (_, tot_a, st_a, tot_b, st_b), _ = jax.lax.scan(step, (w0, zero, none, zero, none), steps)
+        init = (w0, zero, none, zero, none)
+        (_, tot_b, st_b, tot_a, st_a), _ = jax.lax.scan(step, init, steps)
         return tot_a, st_a, tot_b, st_b
 
     a = jnp.arange(0, M // 2 + 1)
