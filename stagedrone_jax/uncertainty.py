@@ -409,7 +409,10 @@ def sensitivities(cfg, models: Models | None = None, *, max_stages: int | None =
     scales = {k: jnp.asarray(1.0) for k in names}
     value, grads = jax.jit(jax.value_and_grad(f))(scales)
     rows = [(k, SENSITIVITY_INPUTS[k], float(grads[k])) for k in names]
-    rows.sort(key=lambda row: -abs(row[2]))
+    # rank by |elasticity| to 9 significant digits, ties in input order: several inputs enter
+    # the same product (motor and ESC efficiency, endurance) and have equal elasticities, which
+    # rounding-level changes to the model would otherwise reorder in the report
+    rows.sort(key=lambda row: -float(f"{abs(row[2]):.9g}"))
     best = float(np.exp(value)) * (60.0 if mode != "target" else 1.0)
     return {"stages": n_star, "quantity": quantity, "best": best, "rows": rows}
 
