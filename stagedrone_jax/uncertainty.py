@@ -48,6 +48,7 @@ __all__ = [
     "monte_carlo_arrays",
     "scale_motor_efficiency",
     "sensitivities",
+    "rank_by_magnitude",
     "elasticity_function",
     "spreads_from_config",
     "summarize_monte_carlo",
@@ -378,6 +379,14 @@ def elasticity_function(models: Models, design, shape, *, mode: str, target_h, n
     return f, names
 
 
+def rank_by_magnitude(rows: list[tuple]) -> list[tuple]:
+    """``rows`` (name, description, elasticity) sorted by |elasticity|, largest first, compared
+    to 9 significant digits with ties in input order: several inputs enter the same product
+    (motor and ESC efficiency, cell voltage, endurance) and have equal elasticities, which
+    rounding-level changes to the model would otherwise reorder in the report."""
+    return sorted(rows, key=lambda row: -float(f"{abs(row[2]):.9g}"))
+
+
 def sensitivities(cfg, models: Models | None = None, *, max_stages: int | None = None) -> dict:
     """Ranked elasticities d ln(best) / d ln(input) of a case at its best stage count.
 
@@ -408,11 +417,7 @@ def sensitivities(cfg, models: Models | None = None, *, max_stages: int | None =
     )
     scales = {k: jnp.asarray(1.0) for k in names}
     value, grads = jax.jit(jax.value_and_grad(f))(scales)
-    rows = [(k, SENSITIVITY_INPUTS[k], float(grads[k])) for k in names]
-    # rank by |elasticity| to 9 significant digits, ties in input order: several inputs enter
-    # the same product (motor and ESC efficiency, endurance) and have equal elasticities, which
-    # rounding-level changes to the model would otherwise reorder in the report
-    rows.sort(key=lambda row: -float(f"{abs(row[2]):.9g}"))
+    rows = rank_by_magnitude([(k, SENSITIVITY_INPUTS[k], float(grads[k])) for k in names])
     best = float(np.exp(value)) * (60.0 if mode != "target" else 1.0)
     return {"stages": n_star, "quantity": quantity, "best": best, "rows": rows}
 

@@ -29,6 +29,7 @@ from stagedrone_jax.uncertainty import (
     draw_samples,
     elasticity_function,
     monte_carlo,
+    rank_by_magnitude,
     scale_motor_efficiency,
 )
 
@@ -199,3 +200,26 @@ def test_max_endurance_monte_carlo_and_cli(tmp_path):
     assert all(p is not None for p in mc["p50"])
     assert mc["p_meets_target"] is not None
     assert main(["sweep", str(path), "--out", str(tmp_path / "p"), "--samples", "-1"]) == 2
+
+
+def test_sensitivity_ranking_keeps_rounding_ties_in_input_order():
+    """Elasticities equal to rounding keep their input order (they were reordered by 1e-16
+    changes of the model); clearly larger magnitudes still come first, sign ignored."""
+    rows = [
+        ("motor_efficiency", "", -0.39812345678901),
+        ("target_endurance", "", 0.39812345678903),  # equal to 9 digits, later in input
+        ("battery_budget_kg", "", -1.2),
+        ("esc_efficiency", "", -0.39812345678900),
+        ("takeoff_mass_kg", "", 0.05),
+    ]
+    names = [r[0] for r in rank_by_magnitude(rows)]
+    assert names == [
+        "battery_budget_kg",
+        "motor_efficiency",
+        "target_endurance",
+        "esc_efficiency",
+        "takeoff_mass_kg",
+    ]
+    # a plain sort by |e| would put target_endurance (the largest of the three) first
+    plain = [r[0] for r in sorted(rows, key=lambda r: -abs(r[2]))]
+    assert plain[1] == "target_endurance"
