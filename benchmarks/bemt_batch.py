@@ -27,9 +27,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from stagedrone_jax import polar_io
-from stagedrone_jax.bemt import BemtOptions, hover, hover_at_thrust
-from stagedrone_jax.rotor import parametric_rotor
+from stagedrone_jax.aero.bemt import BemtOptions, hover, hover_at_thrust
+from stagedrone_jax.components.rotor import parametric_rotor
+from stagedrone_jax.io import polar_files as polar_io
 
 OUT = pathlib.Path(__file__).resolve().parent / "bemt_results.json"
 OPTS = BemtOptions()

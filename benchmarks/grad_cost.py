@@ -20,10 +20,10 @@ import jax.numpy as jnp
 
 jax.config.update("jax_enable_x64", True)
 
-from stagedrone_jax import codesign as cd  # noqa: E402
-from stagedrone_jax.builders import build_models  # noqa: E402
-from stagedrone_jax.config import load_config  # noqa: E402
-from stagedrone_jax.design import design_from_config, sweep_design  # noqa: E402
+from stagedrone_jax.analyses import codesign as cd  # noqa: E402
+from stagedrone_jax.analyses.design_sweep import sweep_design  # noqa: E402
+from stagedrone_jax.io.builders import build_models, design_from_config  # noqa: E402
+from stagedrone_jax.io.config import load_config  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-G0 = 9.80665  # standard gravity [m/s^2] (same constant as stagedrone_jax.staging.G0)
+G0 = 9.80665  # standard gravity [m/s^2] (same constant as stagedrone_jax.system.staging.G0)
 _EPS_ANGLE = 1e-6  # inner end of the inflow bracket [rad] (bemt._EPS_ANGLE)
 _HI_ANGLE = math.pi / 2 - 1e-3  # outer end of the inflow bracket [rad]
 _EPS64 = 10 * np.finfo(np.float64).eps
@@ -84,9 +84,9 @@ class PlainCase:
 
 def case_from_config(path) -> tuple[PlainCase, float]:
     """(PlainCase, target endurance [h]) from a TOML config, via our NumPy-side loaders."""
-    from stagedrone_jax.battery import paper_pack_model
-    from stagedrone_jax.config import load_config
-    from stagedrone_jax.polar_io import load_polar
+    from stagedrone_jax.components.pack import paper_pack_model
+    from stagedrone_jax.io.config import load_config
+    from stagedrone_jax.io.polar_files import load_polar
 
     cfg = load_config(path)
     r, m, b, v = cfg.rotor, cfg.motor, cfg.battery, cfg.vehicle

@@ -17,7 +17,7 @@
 # Kim & Son (*Drones* 2025, 9(9), 616, https://doi.org/10.3390/drones9090616) sweep the number
 # of battery stages for **one** hand-picked propeller and split the endurance **evenly** between
 # the packs ("to isolate effects", paper eq 3). This notebook goes one step further with
-# `stagedrone_jax.codesign`, on the paper's 7 kg quadrotor (`configs/paper_7kg.toml`):
+# `stagedrone_jax.analyses.codesign`, on the paper's 7 kg quadrotor (`configs/paper_7kg.toml`):
 #
 # 1. the case, its baseline (the paper's) propeller and the constraints a designer imposes;
 # 2. exact gradients of the objectives with respect to radius, solidity, twist, pitch, the
@@ -58,11 +58,13 @@ if "MPLBACKEND" not in os.environ:
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from stagedrone_jax import codesign as cd  # noqa: E402
+from stagedrone_jax.analyses import codesign as cd  # noqa: E402
+from stagedrone_jax.app import optimize as optimize_app  # noqa: E402
+from stagedrone_jax.app.reproduce import CONFIG_DIR  # noqa: E402
 from stagedrone_jax.cli import main as stagedrone  # noqa: E402
-from stagedrone_jax.config import config_to_toml, load_config  # noqa: E402
-from stagedrone_jax.design import PropDesign, rotor_of  # noqa: E402
-from stagedrone_jax.reproduce import CONFIG_DIR  # noqa: E402
+from stagedrone_jax.io.builders import problem_from_config  # noqa: E402
+from stagedrone_jax.io.config import config_to_toml, load_config  # noqa: E402
+from stagedrone_jax.system.design import PropDesign, rotor_of  # noqa: E402
 
 SMALL = os.environ.get("STAGEDRONE_NOTEBOOK_SMALL", "") not in ("", "0")
 OUT = pathlib.Path(
@@ -135,7 +137,7 @@ def fmt(x, spec=".4f"):
 # split, for every stage count, judged by exactly the same constraints.
 
 # %%
-problem = cd.problem_from_config(cfg)
+problem = problem_from_config(cfg)
 I_MAX = problem.max_stages
 COUNTS = np.arange(1, I_MAX + 1)
 veh = problem.models.vehicle
@@ -158,7 +160,9 @@ print(
 )
 
 uniform = np.zeros((I_MAX, I_MAX))  # zero logits = the paper's uniform split (eq 3)
-baseline, b_best = cd.phase_entries(problem, np.tile(base_vec, (I_MAX, 1)), uniform, COUNTS)
+baseline, b_best = optimize_app.phase_entries(
+    problem, np.tile(base_vec, (I_MAX, 1)), uniform, COUNTS
+)
 print(f"\n{'I':>3} {'packs [kg]':>10}  {'feasible':<8} reason / active constraints")
 for e in baseline:
     why = e["status_reason"] or ", ".join(e["active_constraints"])
@@ -272,16 +276,16 @@ print(f"{len(lanes)} lanes ({I_MAX} stage counts x {settings.n_starts} starts), 
 best_obj = np.asarray(res.best_obj)
 print(f"{'I':>3}" + "".join(f"{f'start {s}':>11}" for s in range(settings.n_starts)) + "  [kg]")
 for k in COUNTS:
-    row = [cd.natural_objective(problem, v) for v in best_obj[lanes == k]]
+    row = [optimize_app.natural_objective(problem, v) for v in best_obj[lanes == k]]
     print(f"{k:>3}" + "".join(f"{v:>11.4f}" if np.isfinite(v) else f"{'-':>11}" for v in row))
 
-design_vecs, logits = cd.per_stage_best(problem, res)
-codesign, c_best = cd.phase_entries(problem, design_vecs, logits, COUNTS)
+design_vecs, logits = optimize_app.per_stage_best(problem, res)
+codesign, c_best = optimize_app.phase_entries(problem, design_vecs, logits, COUNTS)
 assert c_best >= 0
 OPT = codesign[c_best]
 print(f"co-design best: I = {OPT['stages']}, {OPT['total_battery_mass_kg']:.4f} kg of packs")
 
-hist = np.vectorize(lambda v: cd.natural_objective(problem, v))(res.history_obj)
+hist = np.vectorize(lambda v: optimize_app.natural_objective(problem, v))(res.history_obj)
 fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
 for j in range(hist.shape[1]):
     c = plt.cm.viridis((lanes[j] - 1) / max(I_MAX - 1, 1))
@@ -333,7 +337,7 @@ print("baseline active constraints:", BASE["active_constraints"])
 
 # %%
 grid = cd.grid_search(problem, o.grid_points, alloc_resolution=o.grid_alloc_resolution)
-grid_kg = cd.natural_objective(problem, grid["objective"])
+grid_kg = optimize_app.natural_objective(problem, grid["objective"])
 print(
     f"grid: {o.grid_points}^4 = {grid['n_power_curves']} designs x "
     f"{grid['n_evaluations'] // grid['n_power_curves']} allocations = {grid['n_evaluations']} "
@@ -353,7 +357,7 @@ table = np.asarray(grid["objective_table"])
 alloc_n = np.asarray(grid["alloc_n_stages"])
 print(f"\n{'I':>3} {'grid [kg]':>10} {'optimizer [kg]':>15}")
 for k in COUNTS:
-    g = cd.natural_objective(problem, table[:, alloc_n == k].min())
+    g = optimize_app.natural_objective(problem, table[:, alloc_n == k].min())
     print(f"{k:>3} {fmt(None if np.isnan(g) else g):>10} {fmt(kg(codesign[k - 1])):>15}")
 
 per_design = table.min(axis=1)
@@ -361,7 +365,7 @@ ok = np.isfinite(per_design)
 fig, ax = plt.subplots(figsize=(6.5, 4))
 sc = ax.scatter(
     grid["designs"][ok, 0],
-    [cd.natural_objective(problem, v) for v in per_design[ok]],
+    [optimize_app.natural_objective(problem, v) for v in per_design[ok]],
     c=grid["designs"][ok, 1],
     cmap="plasma",
     s=18,
@@ -383,8 +387,8 @@ save(fig, "codesign_grid.png")
 
 # %%
 res_alloc = cd.optimize(problem, settings, fixed_design=True)
-dv_a, z_a = cd.per_stage_best(problem, res_alloc)
-free, f_best = cd.phase_entries(problem, dv_a, z_a, COUNTS)
+dv_a, z_a = optimize_app.per_stage_best(problem, res_alloc)
+free, f_best = optimize_app.phase_entries(problem, dv_a, z_a, COUNTS)
 print(f"{'I':>3} {'uniform [kg]':>13} {'free [kg]':>10} {'co-design [kg]':>15}")
 for b, f, c in zip(baseline, free, codesign, strict=True):
     print(f"{b['stages']:>3} {fmt(kg(b)):>13} {fmt(kg(f)):>10} {fmt(kg(c)):>15}")

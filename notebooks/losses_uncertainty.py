@@ -14,7 +14,7 @@
 # battery voltage sag, C-rate limits, depth of discharge, landing reserve, release/parachute
 # hardware or avionics power. This notebook takes their 7 kg quad (configs/paper_7kg.toml) and
 #
-# 1. adds a realistic set of those options (`stagedrone_jax.losses.REALISTIC`, sources in
+# 1. adds a realistic set of those options (`stagedrone_jax.components.losses.REALISTIC`, sources in
 #    `REALISTIC_SOURCES`) and compares the stage-count sweep with the paper's model;
 # 2. runs a Monte Carlo over motor efficiency, pack-mass residuals and airfoil drag;
 # 3. ranks the normalised sensitivities d ln(best) / d ln(input).
@@ -37,11 +37,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from stagedrone_jax.api import evaluate_sweep, to_numpy  # noqa: E402
-from stagedrone_jax.builders import build_models  # noqa: E402
-from stagedrone_jax.config import load_config  # noqa: E402
-from stagedrone_jax.losses import REALISTIC, REALISTIC_SOURCES, Losses  # noqa: E402
-from stagedrone_jax.uncertainty import monte_carlo, sensitivities  # noqa: E402
+from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy  # noqa: E402
+from stagedrone_jax.analyses.uncertainty import monte_carlo  # noqa: E402
+from stagedrone_jax.app.uncertainty_report import sensitivities  # noqa: E402
+from stagedrone_jax.components.losses import REALISTIC, REALISTIC_SOURCES, Losses  # noqa: E402
+from stagedrone_jax.io.builders import build_models  # noqa: E402
+from stagedrone_jax.io.config import load_config  # noqa: E402
 
 SMALL = os.environ.get("STAGEDRONE_NOTEBOOK_SMALL") == "1"
 MAX_STAGES = 10 if SMALL else 100

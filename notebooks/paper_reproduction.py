@@ -48,18 +48,22 @@ if "MPLBACKEND" not in os.environ:
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from stagedrone_jax import battery, polar_io, reproduce  # noqa: E402
-from stagedrone_jax.bemt import hover  # noqa: E402
-from stagedrone_jax.config import load_config  # noqa: E402
-from stagedrone_jax.results import run_case  # noqa: E402
-from stagedrone_jax.rotor import parametric_rotor  # noqa: E402
+from stagedrone_jax._resources import PACKAGE_DIR  # noqa: E402
+from stagedrone_jax.aero.bemt import hover  # noqa: E402
+from stagedrone_jax.app import reproduce  # noqa: E402
+from stagedrone_jax.app.case import run_case  # noqa: E402
+from stagedrone_jax.components import pack as battery  # noqa: E402
+from stagedrone_jax.components.rotor import parametric_rotor  # noqa: E402
+from stagedrone_jax.io import pack_files  # noqa: E402
+from stagedrone_jax.io import polar_files as polar_io  # noqa: E402
+from stagedrone_jax.io.config import load_config  # noqa: E402
 
 SMALL = os.environ.get("STAGEDRONE_NOTEBOOK_SMALL", "") not in ("", "0")
 OUT = pathlib.Path(
     os.environ.get("STAGEDRONE_NOTEBOOK_OUT") or tempfile.mkdtemp(prefix="stagedrone_nb_")
 )
 OUT.mkdir(parents=True, exist_ok=True)
-PKG = pathlib.Path(reproduce.__file__).resolve().parent  # the installed package folder
+PKG = PACKAGE_DIR  # the installed package folder
 REPO = PKG.parent
 CONFIGS = reproduce.CONFIG_DIR
 TEST_DATA = REPO / "tests" / "data"
@@ -130,20 +134,20 @@ save(fig, "fig3_bemt_validation.png")
 #
 # The paper fits pack mass as a quadratic in capacity per cell count, W = a C^2 + b C + c
 # (C in mAh, W in kg), on 249 marketplace packs, with R^2 = 0.96, 0.97 and 0.996 for 3S, 4S
-# and 6S (sec. 2.2). We fit the same form with `battery.fit_catalogue` to the SizingLab
+# and 6S (sec. 2.2). We fit the same form with `pack_files.fit_catalogue` to the SizingLab
 # droneapp LiPo catalogue we ship (`stagedrone_jax/data/batteries/SOURCE.md`) and compare both
 # fits on that catalogue.
 
 # %%
 catalogue = PKG / "data" / "batteries" / "lipo_packs_droneapp.csv"
-fits = battery.fit_catalogue(catalogue)
-on_ours = battery.paper_vs_catalogue(catalogue)
+fits = pack_files.fit_catalogue(catalogue)
+on_ours = pack_files.paper_vs_catalogue(catalogue)
 PAPER_R2 = {3: 0.96, 4: 0.97, 6: 0.996}  # paper sec. 2.2
 print(f"{'cells':>5} {'packs':>5} {'R2 ours':>8} {'R2 paper':>8} {'paper/cat mass':>14}")
 for n in (3, 4, 6):
     m = fits[n]
     print(
-        f"{n:>5} {m.n_packs:>5} {float(m.r2):>8.3f} {PAPER_R2[n]:>8.3f} "
+        f"{n:>5} {fits.info[n]['n_packs']:>5} {float(m.r2):>8.3f} {PAPER_R2[n]:>8.3f} "
         f"{on_ours[n]['median_ratio']:>14.3f}"
     )
     assert 0.0 < float(m.r2) <= 1.0

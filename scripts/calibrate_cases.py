@@ -23,11 +23,11 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from stagedrone_jax.bemt import hover_at_thrust  # noqa: E402
-from stagedrone_jax.builders import build_models, build_rotor  # noqa: E402
-from stagedrone_jax.config import load_config  # noqa: E402
-from stagedrone_jax.results import run_case  # noqa: E402
-from stagedrone_jax.staging import G0  # noqa: E402
+from stagedrone_jax.aero.bemt import hover_at_thrust  # noqa: E402
+from stagedrone_jax.app.case import run_case  # noqa: E402
+from stagedrone_jax.io.builders import build_models, build_rotor  # noqa: E402
+from stagedrone_jax.io.config import load_config  # noqa: E402
+from stagedrone_jax.numerics.units import G0  # noqa: E402
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "stagedrone_jax" / "configs"
 

@@ -17,11 +17,11 @@ jax.config.update("jax_enable_x64", True)
 
 import equinox as eqx  # noqa: E402
 
-from stagedrone_jax.api import evaluate_sweep, to_numpy  # noqa: E402
-from stagedrone_jax.builders import build_models  # noqa: E402
-from stagedrone_jax.config import load_config  # noqa: E402
-from stagedrone_jax.losses import Losses  # noqa: E402
-from stagedrone_jax.reproduce import CONFIG_DIR  # noqa: E402
+from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy  # noqa: E402
+from stagedrone_jax.app.reproduce import CONFIG_DIR  # noqa: E402
+from stagedrone_jax.components.losses import Losses  # noqa: E402
+from stagedrone_jax.io.builders import build_models  # noqa: E402
+from stagedrone_jax.io.config import load_config  # noqa: E402
 
 PAPER_BEST = {"m300_payload": 2, "m300_no_payload": 3}
 

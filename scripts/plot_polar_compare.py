@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from stagedrone_jax.polar_io import DATA_DIR, default_polar, load_polar, read_xfoil_polar  # noqa: E402
+from stagedrone_jax.io.polar_files import DATA_DIR, default_polar, load_polar, read_xfoil_polar  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -57,11 +57,11 @@ def cmd_rotor(args) -> int:
     import jax
     import jax.numpy as jnp
 
-    from .bemt import BemtOptions, hover, hover_at_thrust
-    from .builders import build_polar, build_rotor
-    from .config import load_config
-    from .polar_io import load_polar
-    from .rotor import rotor_from_uiuc_file
+    from stagedrone_jax.aero.bemt import BemtOptions, hover, hover_at_thrust
+    from stagedrone_jax.io.builders import build_polar, build_rotor
+    from stagedrone_jax.io.config import load_config
+    from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
+    from stagedrone_jax.io.polar_files import load_polar
 
     if args.config:
         cfg = load_config(args.config)
@@ -126,7 +126,8 @@ def cmd_rotor(args) -> int:
             + ("" if p["status"] == 0 else f"  status {p['status']}")
         )
     if args.json:
-        from .results import atomic_write_text, dumps_json
+        from stagedrone_jax.io.serialize import dumps_json
+        from stagedrone_jax.io.writer import atomic_write_text
 
         atomic_write_text(args.json, dumps_json({"points": points}))
         print(f"wrote {args.json}")
@@ -135,8 +136,8 @@ def cmd_rotor(args) -> int:
 
 def cmd_sweep(args) -> int:
     _enable_x64()
-    from .config import load_config
-    from .results import run_case, summary_table, write_sweep_outputs
+    from stagedrone_jax.app.case import run_case, summary_table, write_sweep_outputs
+    from stagedrone_jax.io.config import load_config
 
     cfg = load_config(args.config)
     out = pathlib.Path(args.out)
@@ -155,7 +156,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_reproduce(args) -> int:
     _enable_x64()
-    from .reproduce import (
+    from stagedrone_jax.app.reproduce import (
         CASES,
         CHECKPOINT,
         DEFAULT_SECTIONS,
@@ -206,7 +207,8 @@ def cmd_reproduce(args) -> int:
 
 def cmd_fit_battery(args) -> int:
     _enable_x64()
-    from .battery import CatalogueError, fit_battery_command, format_fit_table
+    from stagedrone_jax.app.fit_battery import fit_battery_command, format_fit_table
+    from stagedrone_jax.io.pack_files import CatalogueError
 
     out = pathlib.Path(args.out)
     _prepare_out(out, args.force, ["battery_models.json"])
@@ -220,7 +222,7 @@ def cmd_fit_battery(args) -> int:
 
 
 def cmd_init(args) -> int:
-    from .config import write_starter_config
+    from stagedrone_jax.io.config import write_starter_config
 
     try:
         path = write_starter_config(args.path, force=args.force)
@@ -235,8 +237,13 @@ def cmd_init(args) -> int:
 
 def cmd_optimize(args) -> int:
     _enable_x64()
-    from .codesign import CHECKPOINT_NAME, OUTPUT_NAMES, CheckpointError, run_optimize
-    from .config import load_config
+    from stagedrone_jax.app.optimize import (
+        CHECKPOINT_NAME,
+        OUTPUT_NAMES,
+        CheckpointError,
+        run_optimize,
+    )
+    from stagedrone_jax.io.config import load_config
 
     cfg = load_config(args.config)
     out = pathlib.Path(args.out)
@@ -279,6 +286,15 @@ def build_parser() -> argparse.ArgumentParser:
         "designs are results, not errors), 2 bad input (config, arguments, data files: one "
         "message naming the file, key or line), 130 interrupted. "
         "Start with `stagedrone init` then `stagedrone sweep stagedrone.toml --out out`.",
+    )
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:  # one source: the version in pyproject.toml, as installed
+        dist_version = version("stagedrone_jax")
+    except PackageNotFoundError:  # a source tree that was never installed
+        dist_version = "0+unknown"
+    p.add_argument(
+        "--version", action="version", version=f"stagedrone {dist_version}", help="show the version"
     )
     p.add_argument("--debug", action="store_true", help="show the Python traceback on input errors")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -460,17 +476,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _data_file_errors() -> tuple[type[Exception], ...]:
     """Errors of the data-file readers; each message names the file (and line where known)."""
-    from .battery import CatalogueError
-    from .motor import MotorTableError
-    from .polar_io import PolarFileError
-    from .reproduce import ReproduceError
-    from .rotor import GeometryFileError
+    from stagedrone_jax.app.reproduce import ReproduceError
+    from stagedrone_jax.io.geometry_files import GeometryFileError
+    from stagedrone_jax.io.motor_tables import MotorTableError
+    from stagedrone_jax.io.pack_files import CatalogueError
+    from stagedrone_jax.io.polar_files import PolarFileError
 
     return (PolarFileError, GeometryFileError, MotorTableError, CatalogueError, ReproduceError)
 
 
 def main(argv=None) -> int:
-    from .config import ConfigError
+    from stagedrone_jax.io.config import ConfigError
 
     parser = build_parser()
     try:

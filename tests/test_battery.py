@@ -1,4 +1,4 @@
-"""Battery pack mass models (stagedrone_jax.battery).
+"""Battery pack mass models (stagedrone_jax.components.pack).
 
 Reference values: Kim & Son, Drones 2025, 9(9), 616, sec. 2.2 (W3/W4/W6 coefficients, R^2,
 residual std); catalogue: SizingLab/droneapp-legacy Batteries_Data_2.csv (Apache-2.0), shipped as
@@ -13,18 +13,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.battery import (
-    DRONEAPP_CATALOGUE,
-    CatalogueError,
+from stagedrone_jax.app.fit_battery import fit_battery_command, format_fit_table, plot_fit
+from stagedrone_jax.components.pack import (
     PackMassModel,
     energy_density_pack_model,
-    fit_battery_command,
-    fit_catalogue,
-    format_fit_table,
-    load_models,
     paper_pack_model,
+    paper_source,
+)
+from stagedrone_jax.io.pack_files import (
+    DRONEAPP_CATALOGUE,
+    CatalogueError,
+    fit_catalogue,
+    load_models,
     paper_vs_catalogue,
-    plot_fit,
     read_catalogue,
     save_models,
 )
@@ -47,7 +48,7 @@ def test_paper_fits_hand_computed():
     assert float(paper_pack_model(4).r2) == pytest.approx(0.97)
     assert float(paper_pack_model(3).residual_std_kg) == pytest.approx(0.034)
     assert float(paper_pack_model(6).residual_std_kg) == pytest.approx(0.056)
-    assert "Drones 2025" in paper_pack_model(6).source
+    assert "Drones 2025" in paper_source(6)
 
 
 def test_paper_model_rejects_other_cells():
@@ -98,25 +99,14 @@ def test_inverse_below_intercept_and_linear_and_concave():
 
 def test_jit_vmap_over_models():
     models = [paper_pack_model(c) for c in (3, 4, 6)]
-    stacked = jax.tree.map(lambda *x: jnp.stack(x), *[eqx_arrays(m) for m in models])
+    # cells is an array like every other number, so models of different cell counts batch
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *models)
     out = jax.vmap(lambda m: m.mass_kg(5000.0))(stacked)
     np.testing.assert_allclose(out, [float(m.mass_kg(5000.0)) for m in models], rtol=1e-14)
+    volts = jax.vmap(lambda m: m.nominal_voltage_V)(stacked)
+    np.testing.assert_allclose(volts, [3 * 3.7, 4 * 3.7, 6 * 3.7], rtol=1e-15)
     jm = jax.jit(lambda m, w: m.capacity_mAh(w))
     assert float(jm(models[2], 0.75)) == pytest.approx(float(models[2].capacity_mAh(0.75)))
-
-
-def eqx_arrays(m):
-    """Models with different static cells cannot be stacked; drop to a common static part."""
-    return PackMassModel(
-        m.a_kg_per_mAh2,
-        m.b_kg_per_mAh,
-        m.c_kg,
-        m.cell_voltage_V,
-        m.capacity_range_mAh,
-        m.residual_std_kg,
-        m.r2,
-        cells=6,
-    )
 
 
 def test_fit_droneapp_catalogue():
@@ -125,11 +115,11 @@ def test_fit_droneapp_catalogue():
     fit = fit_catalogue(DRONEAPP_CATALOGUE)
     # 9S has 3 packs: skipped with a warning
     assert 9 not in fit and any(w.startswith("9S") for w in fit.warnings)
-    assert fit.n_used == 187 - 3 == sum(m.n_packs for m in fit.values())
+    assert fit.n_used == 187 - 3 == sum(i["n_packs"] for i in fit.info.values())
     expected_n = {3: 33, 4: 31, 6: 34}
     for cells, n in expected_n.items():
         m = fit[cells]
-        assert m.n_packs == n
+        assert fit.info[cells]["n_packs"] == n
         assert 0.95 < float(m.r2) < 1.0
         assert 0.005 < float(m.residual_std_kg) < 0.2
         lo, hi = np.asarray(m.capacity_range_mAh)
@@ -221,7 +211,7 @@ def test_malformed_catalogues(tmp_path):
 def test_json_round_trip(tmp_path):
     fit = fit_catalogue(DRONEAPP_CATALOGUE, cells=[3, 6])
     models = {**fit, 4: paper_pack_model(4), 5: energy_density_pack_model(cells=5)}
-    path = save_models(models, tmp_path / "sub" / "models.json")
+    path = save_models(models, tmp_path / "sub" / "models.json", info=fit.info)
     doc = json.loads(path.read_text())  # standard JSON: no NaN / Infinity tokens
     assert "NaN" not in path.read_text() and "Infinity" not in path.read_text()
     assert sorted(doc["models"]) == ["3", "4", "5", "6"]
@@ -229,7 +219,11 @@ def test_json_round_trip(tmp_path):
     assert sorted(back) == [3, 4, 5, 6]
     for k, m in models.items():
         b = back[k]
-        assert (b.cells, b.source, b.n_packs) == (m.cells, m.source, m.n_packs)
+        assert int(b.cells) == int(m.cells)
+    info = json.loads(path.read_text())["models"]
+    for k in (3, 6):  # where a fit came from travels with it in the file
+        assert info[str(k)]["n_packs"] == fit.info[k]["n_packs"] > 0
+        assert info[str(k)]["source"] == fit.info[k]["source"]
         for name in ("a_kg_per_mAh2", "b_kg_per_mAh", "c_kg", "cell_voltage_V", "r2"):
             np.testing.assert_array_equal(getattr(b, name), getattr(m, name))
         np.testing.assert_array_equal(b.capacity_range_mAh, m.capacity_range_mAh)

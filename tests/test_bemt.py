@@ -17,16 +17,17 @@ import numpy as np
 import pytest
 from conftest import TEST_DATA
 
-from stagedrone_jax import polar_io
-from stagedrone_jax.bemt import (
+from stagedrone_jax.aero.bemt import (
     BemtOptions,
     RotorStatus,
     hover,
     hover_at_thrust,
     ideal_hover_power_W,
 )
-from stagedrone_jax.polar import Polar
-from stagedrone_jax.rotor import parametric_rotor, rotor_from_uiuc_file
+from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.rotor import parametric_rotor
+from stagedrone_jax.io import polar_files as polar_io
+from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
 
 RAMASAMY = TEST_DATA / "ramasamy2010_hover"
 APC = TEST_DATA / "uiuc_apc_free_flight_4.2x4"

@@ -26,11 +26,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.api import make_propulsion
-from stagedrone_jax.bemt import hover, hover_at_thrust
-from stagedrone_jax.builders import build_models
-from stagedrone_jax.config import load_config
-from stagedrone_jax.staging import sweep_target
+from stagedrone_jax.aero.bemt import hover, hover_at_thrust
+from stagedrone_jax.io.builders import build_models
+from stagedrone_jax.io.config import load_config
+from stagedrone_jax.system.models import make_propulsion
+from stagedrone_jax.system.staging import sweep_target
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))

@@ -1,4 +1,5 @@
-"""Calibration (stagedrone_jax.calibrate): the fit recovers known inputs from data made by our
+"""Calibration (stagedrone_jax.analyses.calibration): the fit recovers known inputs from data made
+by our
 own model, its Jacobian matches central finite differences, and the real-table fit reports
 residuals. Small sizes: 8 thrust points, 12 stations; each jitted function compiles once."""
 
@@ -9,11 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax import calibrate as C
-from stagedrone_jax.config import load_config
-from stagedrone_jax.design import BladeShape, rotor_of
-from stagedrone_jax.motor import EfficiencyTable, electrical_power_W, mn7005_power_table
-from stagedrone_jax.rotor import parametric_rotor
+from stagedrone_jax.analyses import calibration as C
+from stagedrone_jax.components.motor import EfficiencyTable, electrical_power_W
+from stagedrone_jax.components.rotor import parametric_rotor
+from stagedrone_jax.io.builders import calibration_model_from_config
+from stagedrone_jax.io.config import load_config
+from stagedrone_jax.io.motor_tables import mn7005_power_table
+from stagedrone_jax.system.design import BladeShape, rotor_of
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -26,7 +29,7 @@ THRUST_N = jnp.linspace(20.0, 46.0, 8)
 
 
 def _small_model():
-    m = C.model_from_config(CFG)
+    m = calibration_model_from_config(CFG)
     sh = m.shape
     shape = BladeShape(sh.n_blades, sh.root_cutout, sh.taper_ratio, n_stations=12)
     return eqx.tree_at(lambda mm: mm.shape, m, shape)
@@ -57,7 +60,7 @@ def test_fit_recovers_known_values_from_synthetic_data(synthetic_fit):
 
 @pytest.mark.slow  # ~35 s of compile; the synthetic pitch recovery stays in the default run
 def test_circuit_fit_recovers_motor_inputs_from_far_start():
-    m = C.model_from_config(CFG, motor="circuit")
+    m = calibration_model_from_config(CFG, motor="circuit")
     m = eqx.tree_at(lambda mm: mm.shape, m, MODEL.shape)
     names, true = ("resistance_ohm", "no_load_current_A"), (0.12, 0.8)
     power = C.synthetic_power(m, names, true, THRUST_N)
@@ -126,7 +129,7 @@ def test_model_uses_config_rotor_at_24in():
 
 @pytest.mark.slow
 def test_real_table_fit_reports_residuals():
-    m = C.model_from_config(CFG)
+    m = calibration_model_from_config(CFG)
     f = C.fit(m, TABLE.thrust_N, TABLE.power_W, NAMES)
     assert f.converged and f.n_points == 20
     assert 0.5 < f.values["efficiency"] <= 1.0

@@ -17,8 +17,11 @@ import sys
 
 import pytest
 
-from stagedrone_jax import cli, reproduce, results
-from stagedrone_jax.config import ConfigError, config_to_toml, load_config, parse_config
+from stagedrone_jax import cli
+from stagedrone_jax.app import case as results
+from stagedrone_jax.app import reproduce
+from stagedrone_jax.io import writer
+from stagedrone_jax.io.config import ConfigError, config_to_toml, load_config, parse_config
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PYTHON = sys.executable
@@ -342,10 +345,11 @@ def test_atomic_write_keeps_old_file_on_interrupt(tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(results.os, "replace", boom)
+    monkeypatch.setattr(writer.os, "replace", boom)
     with pytest.raises(KeyboardInterrupt):
-        results.atomic_write_text(target, "new")
+        writer.atomic_write_text(target, "new")
     assert target.read_text() == "old"
+    assert [q.name for q in tmp_path.iterdir()] == ["sweep.json"]  # no temporary file left
     assert [p.name for p in tmp_path.iterdir()] == ["sweep.json"]
 
 

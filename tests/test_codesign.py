@@ -1,4 +1,4 @@
-"""Co-design (stagedrone_jax.codesign): exact gradients vs central finite differences, the
+"""Co-design (stagedrone_jax.analyses.codesign): exact gradients vs central finite differences, the
 optimiser against a dense grid on a small case, `stagedrone optimize` with resume, and the
 optimised config confirmed by `stagedrone sweep` (run_case).
 
@@ -15,13 +15,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax import codesign as cd
-from stagedrone_jax.builders import build_models
+from stagedrone_jax.analyses import codesign as cd
+from stagedrone_jax.analyses.design_sweep import sweep_design
+from stagedrone_jax.app import optimize as optimize_app
+from stagedrone_jax.app.case import run_case
+from stagedrone_jax.app.reproduce import CONFIG_DIR
 from stagedrone_jax.cli import main
-from stagedrone_jax.config import config_to_toml, load_config
-from stagedrone_jax.design import PropDesign, design_from_config, sweep_design
-from stagedrone_jax.reproduce import CONFIG_DIR
-from stagedrone_jax.results import run_case
+from stagedrone_jax.io.builders import build_models, design_from_config
+from stagedrone_jax.io.config import config_to_toml, load_config
+from stagedrone_jax.system.design import PropDesign
 
 I_MAX = 4
 TARGET_H = 1.5
@@ -175,7 +177,7 @@ def test_optimized_toml_is_confirmed_by_sweep(optimize_run):
 def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, monkeypatch):
     cfg_path, _, doc = optimize_run
     out = tmp_path / "out"
-    real_save = cd._save_checkpoint
+    real_save = optimize_app._save_checkpoint
     calls = []
 
     def save_then_interrupt(path, data):
@@ -184,10 +186,10 @@ def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, mo
         if len(calls) == 3:  # after the grid and two chunks of steps
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(cd, "_save_checkpoint", save_then_interrupt)
+    monkeypatch.setattr(optimize_app, "_save_checkpoint", save_then_interrupt)
     assert main(["optimize", str(cfg_path), "--out", str(out), "--no-progress"]) == 130
-    assert (out / cd.CHECKPOINT_NAME).exists() and not (out / "optimize.json").exists()
-    monkeypatch.setattr(cd, "_save_checkpoint", real_save)
+    assert (out / optimize_app.CHECKPOINT_NAME).exists() and not (out / "optimize.json").exists()
+    monkeypatch.setattr(optimize_app, "_save_checkpoint", real_save)
     # without --resume an existing checkpoint is not overwritten
     assert main(["optimize", str(cfg_path), "--out", str(out), "--no-progress"]) == 2
     assert main(["optimize", str(cfg_path), "--out", str(out), "--resume", "--no-progress"]) == 0
@@ -200,7 +202,9 @@ def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, mo
 def test_paper_7kg_codesign_confirmed_by_sweep(tmp_path):
     """Full size: the 7 kg case optimised from the paper's propeller, confirmed by the sweep."""
     cfg = load_config(CONFIG_DIR / "paper_7kg.toml")
-    doc = cd.codesign_case(cfg, tmp_path, max_stages=16, n_steps=150, n_starts=2, grid_points=4)
+    doc = optimize_app.codesign_case(
+        cfg, tmp_path, max_stages=16, n_steps=150, n_starts=2, grid_points=4
+    )
     opt = doc["optimized"]
     assert opt["feasible"] and doc["optimizer_beats_grid"]
     assert opt["total_battery_mass_kg"] <= doc["free_allocation"]["total_battery_mass_kg"]

@@ -1,26 +1,41 @@
-"""Tests for the TOML config layer (stagedrone_jax.config): fast, no JAX work."""
+"""Tests for the TOML config layer (stagedrone_jax.io.config): fast, no JAX work."""
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import importlib.util
+import re
+import textwrap
 import tomllib
 from pathlib import Path
 
 import pytest
 
-from stagedrone_jax import config as cfgmod
-from stagedrone_jax.config import (
+from stagedrone_jax.io import config as cfgmod
+from stagedrone_jax.io.config import (
     FIELDS,
     REQUIRED,
+    SECTIONS,
     Config,
     ConfigError,
+    ConfigIssue,
+    Field,
     config_reference_markdown,
     config_to_toml,
+    document,
     load_config,
+    loader,
     parse_config,
+    reference,
+    schema,
     starter_config_text,
+    toml_out,
+    write_config_reference,
     write_starter_config,
 )
+from stagedrone_jax.io.config.formatting import condition_text, fmt_value, toml_value
+from stagedrone_jax.io.config.schema import fields_of, key
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -89,16 +104,6 @@ def test_valid_config_loads(tmp_path: Path) -> None:
     assert cfg.source_path == tmp_path / "case.toml"
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.rotor.radius_m = 1.0  # type: ignore[misc]
-
-
-def test_schema_matches_dataclasses() -> None:
-    for sec, cls in cfgmod._SECTION_CLASSES.items():
-        schema_keys = [f.key for f in FIELDS if f.section == sec]
-        assert schema_keys == [f.name for f in dataclasses.fields(cls)], sec
-        for f in dataclasses.fields(cls):
-            field = cfgmod._BY_SECTION[sec][f.name]
-            if field.default is not REQUIRED:
-                assert f.default == field.default, field.dotted
 
 
 @pytest.mark.parametrize(
@@ -429,16 +434,337 @@ def test_round_trip(tmp_path: Path) -> None:
     assert parse_config(tomllib.loads(config_to_toml(starter))) == starter
 
 
-def test_reference_markdown_lists_every_field() -> None:
+# --- one source of truth: every key is declared once, as a section dataclass field -----------
+
+SECTION_CLASSES = document.SECTION_CLASSES
+BY_SECTION = document.BY_SECTION
+OPTIONAL_KEYS = [f for f in FIELDS if f.default is None]
+WITH_DEFAULT = [f for f in FIELDS if f.default is not None and f.default is not REQUIRED]
+
+
+def _ids(f: Field) -> str:
+    return f.dotted
+
+
+def test_public_names() -> None:
+    expected = {
+        *("REQUIRED", "SECTIONS", "FIELDS", "Field", "ConfigError", "ConfigIssue", "Config"),
+        *("CaseConfig", "VehicleConfig", "RotorConfig", "AtmosphereConfig", "MotorConfig"),
+        *("BatteryConfig", "MissionConfig", "CalibrationConfig", "OptimizeConfig"),
+        *("LossesConfig", "UncertaintyConfig", "load_config", "parse_config", "config_to_toml"),
+        *("starter_config_text", "write_starter_config", "config_reference_markdown"),
+        "write_config_reference",
+    }
+    assert set(cfgmod.__all__) == expected
+    for name in expected:
+        assert getattr(cfgmod, name) is not None, name
+
+
+def test_sections_are_the_fields_of_config() -> None:
+    fields = [f for f in dataclasses.fields(Config) if f.name != "source_path"]
+    assert list(SECTIONS) == [f.name for f in fields] == list(SECTION_CLASSES)
+    assert list(BY_SECTION) == list(SECTIONS)
+    assert [f.section for f in FIELDS] == [s for s in SECTIONS for _ in BY_SECTION[s]]
+    for f in fields:
+        cls = SECTION_CLASSES[f.name]
+        assert f.type == cls.__name__
+        assert cls.__dataclass_params__.frozen, cls  # type: ignore[attr-defined]
+        assert SECTIONS[f.name] and SECTIONS[f.name] is f.metadata[schema._SECTION]
+        if f.default is not dataclasses.MISSING:  # an absent optional table = every default
+            assert type(f.default) is cls and f.default == cls()
+            assert all(k.default is not REQUIRED for k in BY_SECTION[f.name].values())
+
+
+@pytest.mark.parametrize("section", list(SECTIONS))
+def test_every_dataclass_field_is_its_schema_entry(section: str) -> None:
+    cls = SECTION_CLASSES[section]
+    declared = dataclasses.fields(cls)
+    keys = list(BY_SECTION[section].values())
+    assert [k.key for k in keys] == [d.name for d in declared]
+    for k, d in zip(keys, declared, strict=True):
+        meta = d.metadata[schema._KEY]
+        assert k.doc is meta["doc"] and k.unit is meta["unit"]
+        if d.default is dataclasses.MISSING:
+            assert k.default is REQUIRED and not hasattr(cls, d.name)
+        else:  # the very object the dataclass uses, not an equal copy
+            assert k.default is d.default is getattr(cls, d.name)
+        optional = d.type.endswith(" | None")
+        assert optional == (k.default is None), k.dotted
+
+
+def test_derivation_rejects_undeclared_or_inconsistent_keys() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Plain:
+        x: float = 1.0
+
+    @dataclasses.dataclass(frozen=True)
+    class NotOptional:
+        x: float | None = key(1.0, unit="-", doc="d")
+
+    @dataclasses.dataclass(frozen=True)
+    class NoneDefault:
+        x: float = key(None, unit="-", doc="d")
+
+    @dataclasses.dataclass(frozen=True)
+    class BadType:
+        x: list[float] = key((1.0,), unit="-", doc="d")
+
+    with pytest.raises(TypeError, match="Plain.x is not declared with key"):
+        fields_of("plain", Plain)
+    for cls in (NotOptional, NoneDefault):
+        with pytest.raises(TypeError, match=r"X \| None"):
+            fields_of("s", cls)
+    with pytest.raises(TypeError, match="unsupported config annotation 'list\\[float\\]'"):
+        fields_of("s", BadType)
+    with pytest.raises(TypeError, match="unknown schema options"):
+        key(1.0, doc="d", maximum=3.0)
+
+    @dataclasses.dataclass(frozen=True)
+    class Good:
+        n: int = key(REQUIRED, unit="-", doc="count", min=1, max=9)
+        xs: tuple[float, ...] | None = key(None, unit="m", doc="lengths", min=0.0)
+
+    n, xs = fields_of("good", Good)
+    assert n == Field("good", "n", "int", "-", REQUIRED, "count", min=1, max=9)
+    assert xs == Field("good", "xs", "list[float]", "m", None, "lengths", min=0.0)
+
+
+@pytest.mark.parametrize("field", FIELDS, ids=_ids)
+def test_declaration_is_consistent(field: Field) -> None:
+    numeric = field.type in ("float", "int", "list[float]", "list[int]")
+    if numeric:
+        assert field.unit, "numbers need a unit ('-' when dimensionless)"
+    else:
+        assert field.unit == "" and field.min is None and field.max is None
+    if field.min is not None and field.max is not None:
+        assert field.min < field.max
+    if field.choices is not None:
+        assert field.type == "str" and field.default in field.choices
+    for cond in (field.when, field.required_if):
+        if cond is not None:
+            assert cond[0] in BY_SECTION[field.section] and cond[0] != field.key
+    assert field.doc.strip() == field.doc and field.doc.endswith(".")
+
+
+@pytest.mark.parametrize("field", WITH_DEFAULT, ids=_ids)
+def test_default_passes_its_own_checks(field: Field) -> None:
+    raw = list(field.default) if isinstance(field.default, tuple) else field.default
+    value, errors = loader._convert(field, raw)
+    assert errors == [] and value == field.default and type(value) is type(field.default)
+
+
+def test_loader_defaults_are_the_dataclass_defaults() -> None:
+    cfg = parse_config(tomllib.loads(VALID))
+    c = cfgmod
+    assert cfg == Config(
+        case=c.CaseConfig(name="test_quad"),
+        vehicle=c.VehicleConfig(takeoff_mass_kg=7.0, battery_fraction=0.75),
+        rotor=c.RotorConfig(radius_m=0.3, solidity=0.07, twist_deg=25.0, pitch_075_deg=12.0),
+        atmosphere=c.AtmosphereConfig(),
+        motor=c.MotorConfig(),
+        battery=c.BatteryConfig(cells=6),
+        mission=c.MissionConfig(target_endurance_min=150.0),
+    )
+
+
+# --- the loader, the TOML writer, the starter and the reference all read that schema ---------
+
+BOUNDED = [f for f in FIELDS if f.min is not None or f.max is not None]
+
+
+@pytest.mark.parametrize("field", BOUNDED, ids=_ids)
+def test_out_of_range_message_states_the_schema_range(field: Field) -> None:
+    is_list = field.type.startswith("list[")
+    if field.max is not None:
+        bad = field.max + (1 if field.max_inclusive else 0)
+    else:
+        bad = field.min - (1 if field.min_inclusive else 0)
+    bad = int(bad) if "int" in field.type else float(bad)
+    data = tomllib.loads(VALID)
+    data.setdefault(field.section, {})[field.key] = [bad] if is_list else bad
+    with pytest.raises(ConfigError) as info:
+        parse_config(data, source="<t>")
+    label = f"{field.dotted}[0]" if is_list else field.dotted
+    allowed = field.allowed_text(element=is_list)
+    expected = f"{label} = {fmt_value(bad)} is out of range: allowed {allowed}"
+    assert ConfigIssue(field.dotted, expected) in info.value.issues
+
+
+@pytest.mark.parametrize("field", FIELDS, ids=_ids)
+def test_wrong_type_message_states_the_schema_type(field: Field) -> None:
+    data = tomllib.loads(VALID)
+    data.setdefault(field.section, {})[field.key] = {"a": 1}
+    with pytest.raises(ConfigError) as info:
+        parse_config(data, source="<t>")
+    msgs = [i.message for i in info.value.issues if i.key == field.dotted]
+    assert len(msgs) == 1
+    start = f"{field.dotted} = {{...}} has the wrong type: expected {loader.TYPE_DESC[field.type]}"
+    assert msgs[0].startswith(start) and msgs[0].endswith(", got table")
+    if field.type != "str" and field.type != "bool":
+        assert f"({field.allowed_text()})" in msgs[0]
+
+
+@pytest.mark.parametrize("field", [f for f in FIELDS if f.required], ids=_ids)
+def test_missing_required_message_quotes_the_doc(field: Field) -> None:
+    data = tomllib.loads(VALID)
+    del data[field.section][field.key]
+    with pytest.raises(ConfigError) as info:
+        parse_config(data, source="<t>")
+    expected = (
+        f"{field.dotted} is required but missing: expected {loader.TYPE_DESC[field.type]} "
+        f"({field.allowed_text()}) - {field.doc}"
+    )
+    assert info.value.issues == (ConfigIssue(field.dotted, expected),)
+
+
+def _example(field: Field):
+    value = toml_out._STARTER_VALUES.get(field.dotted, field.default)
+    value = toml_out._STARTER_COMMENTED.get(field.dotted, value)
+    return list(value) if isinstance(value, tuple) else value
+
+
+@pytest.mark.parametrize("field", [f for f in FIELDS if f.when is not None], ids=_ids)
+def test_when_violation_names_the_schema_condition(field: Field, tmp_path: Path) -> None:
+    cond_key, allowed = field.when
+    data = tomllib.loads(VALID)
+    sec = data.setdefault(field.section, {})
+    if allowed == (None,):
+        (tmp_path / "g.txt").write_text("0.15 0.1 30\n1.0 0.05 10\n")
+        sec.update({k: v for k, v in sec.items() if k != field.key})
+        sec[cond_key] = "g.txt"
+        now = f"{field.section}.{cond_key} = 'g.txt'"
+    else:
+        owner = BY_SECTION[field.section][cond_key]
+        other = next(c for c in owner.choices or owner.builtin_names if c not in allowed)
+        sec[cond_key] = other
+        now = f"{field.section}.{cond_key} = {fmt_value(other)}"
+    sec[field.key] = _example(field)
+    with pytest.raises(ConfigError) as info:
+        parse_config(data, source="<t>", base_dir=tmp_path)
+    value, _ = loader._convert(field, _example(field))
+    expected = (
+        f"{field.dotted} = {fmt_value(value)} is only used "
+        f"{condition_text(field.when, field.section)}, but {now}; remove it"
+    )
+    assert ConfigIssue(field.dotted, expected) in info.value.issues
+
+
+@pytest.mark.parametrize("field", [f for f in FIELDS if f.required_if is not None], ids=_ids)
+def test_required_if_names_the_schema_condition(field: Field) -> None:
+    cond_key, allowed = field.required_if
+    data = tomllib.loads(VALID)
+    sec = data.setdefault(field.section, {})
+    sec.pop(field.key, None)
+    if allowed != (None,):
+        sec[cond_key] = allowed[0]
+    with pytest.raises(ConfigError) as info:
+        parse_config(data, source="<t>")
+    expected = (
+        f"{field.dotted} is required {condition_text(field.required_if, field.section)} but "
+        f"missing: expected {loader.TYPE_DESC[field.type]} ({field.allowed_text()}) - {field.doc}"
+    )
+    assert ConfigIssue(field.dotted, expected) in info.value.issues
+
+
+def test_starter_examples_are_schema_keys_with_valid_values() -> None:
+    by_dotted = {f.dotted: f for f in FIELDS}
+    for name, value in {**toml_out._STARTER_VALUES, **toml_out._STARTER_COMMENTED}.items():
+        field = by_dotted[name]
+        raw = list(value) if isinstance(value, tuple) else value
+        assert loader._convert(field, raw)[1] == [], name
+    # every optional key is shown with an example value, except the optimiser's radius bounds
+    # (shown as `# max_radius_m = ""`)
+    without = {f.dotted for f in OPTIONAL_KEYS} - set(toml_out._STARTER_VALUES)
+    without -= set(toml_out._STARTER_COMMENTED)
+    assert without == {"optimize.max_radius_m", "optimize.min_radius_m"}
+
+
+def test_starter_values_and_docs_come_from_the_schema() -> None:
+    text = starter_config_text()
+    data = tomllib.loads(text)
+    for field in FIELDS:
+        sec = data[field.section]
+        wrapped = textwrap.wrap(field.doc, 98, initial_indent="# ", subsequent_indent="# ")
+        assert "\n".join(wrapped) in text, field.dotted
+        chosen = toml_out._STARTER_VALUES.get(field.dotted, field.default)
+        relevant = field.when is None or sec.get(field.when[0]) in field.when[1]
+        if chosen is not None and chosen is not REQUIRED and relevant:
+            got = sec[field.key]
+            assert (tuple(got) if isinstance(got, list) else got) == chosen, field.dotted
+            assert f"\n{field.key} = {toml_value(chosen)}\n" in text
+        else:
+            assert field.key not in sec and f"\n# {field.key} = " in text, field.dotted
+    for sec, doc in SECTIONS.items():
+        assert (
+            "\n".join(textwrap.wrap(doc, 98, initial_indent="# ", subsequent_indent="# "))
+            in (text.split(f"\n[{sec}]\n")[0])
+        )
+
+
+def _md(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+@pytest.mark.parametrize("field", FIELDS, ids=_ids)
+def test_reference_row_comes_from_the_schema(field: Field) -> None:
     md = config_reference_markdown()
-    for f in FIELDS:
-        assert f"`{f.key}`" in md, f.dotted
-    for sec in cfgmod.SECTIONS:
-        assert f"## `[{sec}]`" in md
+    block = md.split(f"\n## `[{field.section}]`\n")[1].split("\n## ")[0]
+    assert block.lstrip("\n").startswith(SECTIONS[field.section] + "\n")
+    [row] = [ln for ln in block.splitlines() if ln.startswith(f"| `{field.key}` |")]
+    cells = row.split(" | ")
+    assert cells[1:3] == [field.type, _md(field.unit)]
+    assert cells[4] == _md(field.allowed_text())
+    assert cells[5].startswith(_md(field.doc))
+    if field.required:
+        assert cells[3] == "**required**"
+    elif field.default is None:
+        assert cells[3] == f"*{_md(field.requirement_text())}*"
+    else:
+        assert cells[3].startswith(f"`{_md(toml_value(field.default))}`")
+    if field.when is not None:
+        assert f"*Only used {condition_text(field.when)}.*" in row
+
+
+def test_reference_names_its_generator_and_doc_path() -> None:
+    line = config_reference_markdown().splitlines()[2]
+    m = re.fullmatch(
+        r"<!-- Generated by ([\w.]+)\(\) \(python -m ([\w.]+)\); do not edit\. -->", line
+    )
+    assert m, line
+    module, _, func = m.group(1).rpartition(".")
+    assert getattr(importlib.import_module(module), func) is config_reference_markdown
+    assert m.group(2) == cfgmod.__name__
+    assert importlib.util.find_spec(f"{m.group(2)}.__main__") is not None
+    assert reference.DOCS_PATH == REPO / "docs" / "config_reference.md"
+
+
+def test_write_config_reference(tmp_path: Path) -> None:
+    p = write_config_reference(tmp_path / "docs" / "ref.md")
+    assert p.read_text(encoding="utf-8") == config_reference_markdown()
+    assert [q.name for q in p.parent.iterdir()] == ["ref.md"]  # no temp files left
 
 
 def test_reference_doc_up_to_date() -> None:
     doc = REPO / "docs" / "config_reference.md"
     assert doc.read_text(encoding="utf-8") == config_reference_markdown(), (
-        "regenerate with: python -m stagedrone_jax.config"
+        "regenerate with: python -m stagedrone_jax.io.config"
     )
+
+
+SHIPPED = sorted((REPO / "stagedrone_jax" / "configs").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_configs_round_trip(path: Path) -> None:
+    cfg = load_config(path)
+    text = config_to_toml(cfg)
+    again = parse_config(tomllib.loads(text), source="<round trip>")
+    assert again == cfg
+    assert config_to_toml(again).splitlines()[1:] == text.splitlines()[1:]
+    written = tomllib.loads(text)
+    for sec, keys in written.items():  # only schema keys, each meaningful where it is written
+        assert set(keys) <= set(BY_SECTION[sec]), sec
+        values = {k: f.default for k, f in BY_SECTION[sec].items()} | keys
+        for k in keys:
+            cond = BY_SECTION[sec][k].when
+            assert cond is None or values.get(cond[0]) in cond[1], f"{sec}.{k}"

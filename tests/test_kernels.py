@@ -12,9 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax import polar_io
-from stagedrone_jax.polar import Polar, _catmull_rom_weights, lookup
-from stagedrone_jax.powercurve import PowerCurve
+from stagedrone_jax.aero.powercurve import PowerCurve
+from stagedrone_jax.components.polar import Polar, _catmull_rom_weights, lookup
+from stagedrone_jax.io import polar_files as polar_io
 
 _OFFSETS = np.array([-1, 0, 1, 2], dtype=np.int32)
 

@@ -1,4 +1,4 @@
-"""Loss and hardware options (stagedrone_jax.losses) inside the staging recursion.
+"""Loss and hardware options (stagedrone_jax.components.losses) inside the staging recursion.
 
 Case: close to the paper's 7 kg quad (Kim & Son 2025: R 0.30 m, solidity 0.07, twist 25 deg,
 75 % battery share), 12 blade stations, the single-Re CCBlade NACA 0012 table, a constant 80 %
@@ -19,19 +19,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.battery import paper_pack_model
-from stagedrone_jax.builders import build_losses
-from stagedrone_jax.config import ConfigError, LossesConfig, parse_config
-from stagedrone_jax.losses import REALISTIC, REALISTIC_SOURCES, Losses, stage_battery
-from stagedrone_jax.motor import EfficiencyTable
-from stagedrone_jax.polar_io import load_polar
-from stagedrone_jax.powercurve import power_curve
-from stagedrone_jax.rotor import parametric_rotor
-from stagedrone_jax.staging import (
-    G0,
-    Propulsion,
+from stagedrone_jax.aero.powercurve import power_curve
+from stagedrone_jax.components.losses import REALISTIC, REALISTIC_SOURCES, Losses, stage_battery
+from stagedrone_jax.components.motor import EfficiencyTable
+from stagedrone_jax.components.pack import paper_pack_model
+from stagedrone_jax.components.rotor import parametric_rotor
+from stagedrone_jax.io.builders import build_losses
+from stagedrone_jax.io.config import ConfigError, LossesConfig, parse_config
+from stagedrone_jax.io.polar_files import load_polar
+from stagedrone_jax.numerics.units import G0
+from stagedrone_jax.system.staging import (
     StageStatus,
-    Vehicle,
     reason_text,
     run_stages,
     single_battery_endurance_h,
@@ -39,6 +37,7 @@ from stagedrone_jax.staging import (
     sweep_target,
     uniform_durations,
 )
+from stagedrone_jax.system.vehicle import Propulsion, Vehicle
 
 N = 12
 MASS, BUDGET, N_ROT = 7.0, 5.25, 4.0

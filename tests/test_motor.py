@@ -1,4 +1,4 @@
-"""Motor models (stagedrone_jax.motor).
+"""Motor models (stagedrone_jax.components.motor).
 
 Data: T-Motor MN7005 KV230 + P24x7.2 6S test table and T-Motor current fits (ngungbi.github.io
 motors.csv), shipped in stagedrone_jax/data/motors/ (see SOURCE.md there).
@@ -11,20 +11,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.motor import (
-    G0,
-    MN7005_POWER_TABLE,
+from stagedrone_jax.components.motor import (
     CircuitMotor,
     EfficiencyTable,
-    MotorTableError,
     PowerTable,
-    current_fit_power_table,
     electrical_power_W,
+    motor_efficiency,
+)
+from stagedrone_jax.io.motor_tables import (
+    MN7005_POWER_TABLE,
+    MotorTableError,
+    current_fit_power_table,
     load_efficiency_table,
     load_power_table,
     mn7005_power_table,
-    motor_efficiency,
 )
+from stagedrone_jax.numerics.units import G0
 
 KNOTS_N = jnp.array([2.0, 5.0, 10.0, 20.0, 30.0, 45.0])
 ETA = jnp.array([0.60, 0.74, 0.82, 0.85, 0.84, 0.80])  # rises, then falls
@@ -225,8 +227,10 @@ def test_two_knot_line_equals_monotone_cubic_and_is_exact_for_constants():
     """The two-knot fast path of ``motor._clamped_interp`` (``_line2``, used by EfficiencyTable
     and the ESC table in every stage step) equals interpax's clamped monotone cubic it replaces,
     inside and outside the knots, value and derivative; a constant comes back bit-exact."""
-    from stagedrone_jax.losses import Losses
-    from stagedrone_jax.motor import EfficiencyTable, _interp, _line2
+    from stagedrone_jax.components.losses import Losses
+    from stagedrone_jax.components.motor import EfficiencyTable
+    from stagedrone_jax.numerics.interp import line2 as _line2
+    from stagedrone_jax.numerics.interp import monotone_cubic as _interp
 
     def cubic(x, f, t):  # the monotone cubic itself, clamped (no two-knot shortcut)
         return _interp(jnp.clip(t, x[0], x[-1]), x, f)

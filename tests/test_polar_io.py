@@ -1,4 +1,4 @@
-"""Polar readers, Viterna extension and the packaged tables (stagedrone_jax.polar_io).
+"""Polar readers, Viterna extension and the packaged tables (stagedrone_jax.io.polar_files).
 
 Reference data (copied into stagedrone_jax/data/polars with citations in SOURCE.md):
 XFOIL/xflr5 NACA 0012 (n_crit 6) and Clark Y (n_crit 7) polars from pavanandrea/qprop.c (MIT);
@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.polar import Polar
-from stagedrone_jax.polar_io import (
+from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.io.polar_files import (
     BUILTIN_POLARS,
     DATA_DIR,
     PolarFileError,

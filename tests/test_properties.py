@@ -1,7 +1,7 @@
 """Property-based tests (hypothesis) over the declared config domain: no NaNs, physics holds.
 
 Every input is drawn inside the range the config schema declares for it
-(:data:`stagedrone_jax.config.FIELDS` min/max/inclusive), so whatever a user can write in a
+(:data:`stagedrone_jax.io.config.FIELDS` min/max/inclusive), so whatever a user can write in a
 valid config is covered, absurd vehicles included. For every draw:
 
 - outputs (pack masses, endurances, powers, RPMs, FM) and the gradient of the total pack mass
@@ -29,24 +29,24 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from stagedrone_jax.api import make_propulsion
-from stagedrone_jax.battery import _PAPER_FITS, PackMassModel
-from stagedrone_jax.bemt import Atmosphere, BemtOptions, hover, ideal_hover_power_W
-from stagedrone_jax.builders import Models
-from stagedrone_jax.config import FIELDS
-from stagedrone_jax.motor import EfficiencyTable
-from stagedrone_jax.polar_io import load_polar
-from stagedrone_jax.rotor import parametric_rotor
-from stagedrone_jax.staging import (
-    G0,
+from stagedrone_jax.aero.bemt import BemtOptions, hover, ideal_hover_power_W
+from stagedrone_jax.components.atmosphere import Atmosphere
+from stagedrone_jax.components.motor import EfficiencyTable
+from stagedrone_jax.components.pack import _PAPER_FITS, PackMassModel
+from stagedrone_jax.components.rotor import parametric_rotor
+from stagedrone_jax.io.config import FIELDS
+from stagedrone_jax.io.polar_files import load_polar
+from stagedrone_jax.numerics.units import G0
+from stagedrone_jax.system.models import Models, make_propulsion
+from stagedrone_jax.system.staging import (
     StageStatus,
-    Vehicle,
     max_endurance_mode,
     run_stages,
     single_battery_endurance_h,
     sweep_target,
     uniform_durations,
 )
+from stagedrone_jax.system.vehicle import Vehicle
 
 N_STATIONS = 10
 N_STAGES = 6
@@ -112,16 +112,16 @@ BASE = np.array(
 
 def _pack(cells, cell_voltage_V):
     fit = _FITS[jnp.argmin(jnp.abs(jnp.asarray(PAPER_CELLS) - cells))]
-    # nominal voltage = cells * cell voltage; the Module's static cell count stays 6
+    # the cell count is an array leaf, drawn and batched like every other input
     return PackMassModel(
         a_kg_per_mAh2=fit[0],
         b_kg_per_mAh=fit[1],
         c_kg=fit[2],
-        cell_voltage_V=cells * cell_voltage_V / 6.0,
+        cell_voltage_V=cell_voltage_V,
         capacity_range_mAh=jnp.array([0.0, 1e6]),
         residual_std_kg=0.0,
         r2=1.0,
-        cells=6,
+        cells=cells,
     )
 
 

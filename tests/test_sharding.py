@@ -1,4 +1,4 @@
-"""Sharded design sweeps (stagedrone_jax.sharding) equal the single-device sweep (issue 5).
+"""Sharded design sweeps (stagedrone_jax.analyses.sharding) equal the single-device sweep (issue 5).
 
 The check runs in a subprocess with four forced host-platform CPU devices
 (``XLA_FLAGS=--xla_force_host_platform_device_count=4``, ``JAX_PLATFORMS=cpu``): the device count
@@ -15,8 +15,8 @@ import sys
 import numpy as np
 import pytest
 
-from stagedrone_jax.design import PropDesign
-from stagedrone_jax.sharding import pad_designs
+from stagedrone_jax.analyses.sharding import pad_designs
+from stagedrone_jax.system.design import PropDesign
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -26,10 +26,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from stagedrone_jax.builders import build_models
-from stagedrone_jax.config import load_config
-from stagedrone_jax.design import PropDesign, design_from_config, sweep_design
-from stagedrone_jax.sharding import design_mesh, sharded_sweep
+from stagedrone_jax.io.builders import build_models
+from stagedrone_jax.io.config import load_config
+from stagedrone_jax.system.design import PropDesign
+from stagedrone_jax.io.builders import design_from_config
+from stagedrone_jax.analyses.design_sweep import sweep_design
+from stagedrone_jax.analyses.sharding import design_mesh, sharded_sweep
 
 cfg = load_config(sys.argv[1])
 models = build_models(cfg)
@@ -100,7 +102,7 @@ def test_sharded_sweep_equals_single_device():
 MULTIHOST_SCRIPT = r"""
 import json, sys
 import jax
-from stagedrone_jax.sharding import initialize_multihost
+from stagedrone_jax.analyses.sharding import initialize_multihost
 initialize_multihost(f"localhost:{sys.argv[2]}", num_processes=2, process_id=int(sys.argv[1]))
 """ + SCRIPT.split("import json, sys\nimport jax\n", 1)[1].replace(
     "cfg = load_config(sys.argv[1])", "cfg = load_config(sys.argv[3])"

@@ -1,4 +1,4 @@
-"""Staged-battery sizing recursion (stagedrone_jax.staging) and its power curve.
+"""Staged-battery sizing recursion (stagedrone_jax.system.staging) and its power curve.
 
 One small case, close to the paper's 7 kg quad (Kim & Son 2025; R 0.30 m, solidity 0.07, twist
 25 deg, 75 % battery share): pitch at 0.75 R of 12 deg, 12 blade stations, the single-Re CCBlade
@@ -14,19 +14,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.battery import paper_pack_model
-from stagedrone_jax.bemt import hover_at_thrust
-from stagedrone_jax.motor import EfficiencyTable
-from stagedrone_jax.polar import Polar
-from stagedrone_jax.polar_io import load_polar
-from stagedrone_jax.powercurve import power_curve
-from stagedrone_jax.rotor import parametric_rotor
-from stagedrone_jax.staging import (
-    G0,
-    Propulsion,
+from stagedrone_jax.aero.bemt import hover_at_thrust
+from stagedrone_jax.aero.powercurve import power_curve
+from stagedrone_jax.components.motor import EfficiencyTable
+from stagedrone_jax.components.pack import paper_pack_model
+from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.rotor import parametric_rotor
+from stagedrone_jax.io.polar_files import load_polar
+from stagedrone_jax.numerics.units import G0
+from stagedrone_jax.system.staging import (
     StageStatus,
     SweepResult,
-    Vehicle,
     best_index,
     max_endurance_mode,
     reason_text,
@@ -37,6 +35,7 @@ from stagedrone_jax.staging import (
     target_mode,
     uniform_durations,
 )
+from stagedrone_jax.system.vehicle import Propulsion, Vehicle
 
 N_STAGES = 12  # stage vector length used throughout (small: fast to compile and run)
 PAD_STAGES = 40  # a longer vector for the padding check
@@ -471,7 +470,7 @@ _sum_sweep_grad = jax.jit(jax.grad(_sum_sweep, argnums=(0, 1)), static_argnums=(
 def test_paired_sweep_equals_masked_sweep(case, max_stages):
     """The paired target sweep (two stage counts per scan) gives the masked form's totals and
     status bits for odd and even I_max, with losses, pack offsets and infeasible lanes."""
-    from stagedrone_jax.losses import REALISTIC, Losses
+    from stagedrone_jax.components.losses import REALISTIC, Losses
 
     lossy = eqx.tree_at(lambda p: p.losses, case.prop, Losses.from_values(**REALISTIC))
     offsets = jnp.asarray(np.random.default_rng(max_stages).normal(0.0, 0.03, max_stages))
@@ -499,7 +498,7 @@ def test_fit_solve_matches_lapack_and_power_curve_has_no_lapack_call(case):
     traces to no LAPACK factorisation (a batched getrf deadlocked the CPU runtime; NOTES.md)."""
     import re
 
-    from stagedrone_jax.powercurve import _cheb_vander, _spd_solve
+    from stagedrone_jax.aero.powercurve import _cheb_vander, _spd_solve
 
     rng = np.random.default_rng(3)
     u = jnp.asarray(np.sort(rng.uniform(-1.0, 1.0, 24)))

@@ -1,4 +1,4 @@
-"""Monte Carlo uncertainty and gradient sensitivities (stagedrone_jax.uncertainty).
+"""Monte Carlo uncertainty and gradient sensitivities (stagedrone_jax.analyses.uncertainty).
 
 Case: the paper's 7 kg quad (Kim & Son 2025) with 12 blade stations, the single-Re CCBlade NACA
 0012 table and I = 1..8 (small: compile time dominates). Every Monte Carlo call uses 16 samples so
@@ -19,19 +19,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.api import evaluate_sweep, to_numpy
-from stagedrone_jax.builders import build_models
-from stagedrone_jax.config import parse_config
-from stagedrone_jax.design import design_from_config
-from stagedrone_jax.motor import EfficiencyTable, PowerTable
-from stagedrone_jax.results import dumps_json, run_case, sweep_csv, write_sweep_outputs
-from stagedrone_jax.uncertainty import (
+from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy
+from stagedrone_jax.analyses.uncertainty import (
     draw_samples,
     elasticity_function,
     monte_carlo,
     rank_by_magnitude,
     scale_motor_efficiency,
 )
+from stagedrone_jax.app.case import run_case, sweep_csv, write_sweep_outputs
+from stagedrone_jax.components.motor import EfficiencyTable, PowerTable
+from stagedrone_jax.io.builders import build_models, design_from_config
+from stagedrone_jax.io.config import parse_config
+from stagedrone_jax.io.serialize import dumps_json
 
 N_MAX = 8
 N_MC = 16

@@ -1,0 +1,188 @@
+"""Shaft power and RPM of a fixed-pitch rotor as smooth functions of thrust.
+
+The staging recursion asks one question hundreds of thousands of times per design: "what shaft
+power (and RPM) does this rotor need to hover at thrust T?". Solving RPM by BEMT at every stage
+is exact but costs ~10 BEMT passes per stage. Instead we run BEMT once at ``n_samples`` RPMs
+spanning the thrust range (one vmapped pass, no RPM solve), and fit ln P and ln RPM as Chebyshev
+series in ln T by least squares. For hover ln P(ln T) is nearly linear (slope 1.5 at constant FM),
+so a degree-10 series reproduces the direct RPM solve to rounding for Re-independent polars
+(tested in tests/test_staging.py against :func:`stagedrone_jax.aero.bemt.hover_at_thrust`).
+With the Re-dependent default polar the BEMT itself is only piecewise smooth: the low-Re
+NeuralFoil section stalls abruptly, and inboard stations operating at that edge jump from the
+stalled to the attached inflow root as RPM rises (a fold of the BEMT residual, not solver path
+dependence). The least-squares fit smooths those jumps: typically 0.3 % from the direct solve, up
+to 1.5-2 % next to a jump (measured in tests/test_staging.py; docs/validation.md). The fit is a pure
+function of the BEMT samples, so gradients with respect to the design flow through it exactly.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus, hover
+from stagedrone_jax.components.atmosphere import Atmosphere
+from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.rotor import Rotor
+
+CT_MIN = 1e-8  # thrust coefficient below which a rotor counts as making no thrust (flying
+# rotors have C_T ~ 1e-3 to 2e-2; 1e-8 is far below any of them and far above rounding)
+
+
+class PowerCurve(eqx.Module):
+    """ln(shaft power) and ln(RPM) as Chebyshev series in ln(thrust) on [ln T_lo, ln T_hi]."""
+
+    log_thrust_lo: Array
+    log_thrust_hi: Array
+    coef_log_power: Array
+    coef_log_rpm: Array
+    radius_m: Array
+    density_kg_m3: Array
+    solidity: Array
+    status: Array  # RotorStatus flags from the samples
+
+    @property
+    def thrust_range_N(self):
+        return jnp.exp(self.log_thrust_lo), jnp.exp(self.log_thrust_hi)
+
+    def log_eval(self, thrust_N):
+        """(ln thrust, ln shaft power [W], ln rpm, in_range) at ``thrust_N``: the series before
+        the exponentials (the stage step tests the blade loading in logs and needs no rpm)."""
+        t = jnp.asarray(thrust_N)
+        safe_t = jnp.where(t > 0, t, 1.0)
+        x = jnp.log(safe_t)
+        lo, hi = self.log_thrust_lo, self.log_thrust_hi
+        in_range = (t > 0) & (x >= lo - 1e-9) & (x <= hi + 1e-9)
+        # one reciprocal per curve instead of a division per query (divisions are the costly
+        # arithmetic in the stage step: benchmarks/NOTES.md section 8)
+        u = jnp.clip((2.0 * x - (lo + hi)) * (1.0 / (hi - lo)), -1.0, 1.0)
+        return x, chebval(u, self.coef_log_power), chebval(u, self.coef_log_rpm), in_range
+
+    def __call__(self, thrust_N):
+        """(shaft power [W], rpm, in_range) at ``thrust_N``; outside the sampled range the series
+        is evaluated at the nearest end and ``in_range`` is False."""
+        _, log_p, log_n, in_range = self.log_eval(thrust_N)
+        return jnp.exp(log_p), jnp.exp(log_n), in_range
+
+    def _loading_scale(self, rpm):
+        """rho A (Omega R)^2 sigma: the thrust at C_T / sigma = 1 [N]."""
+        v_tip = rpm * (2.0 * jnp.pi / 60.0) * self.radius_m
+        q = self.density_kg_m3 * jnp.pi * self.radius_m**2 * v_tip**2
+        return q * self.solidity
+
+    def ct_over_sigma(self, thrust_N, rpm):
+        """Blade loading C_T / sigma at a thrust and RPM."""
+        return thrust_N / self._loading_scale(rpm)
+
+    def loading_exceeds_log(self, log_thrust, log_rpm, limit):
+        """``ct_over_sigma(T, rpm) > limit`` (``limit`` > 0, inf = none) from ln T and ln rpm
+        (:meth:`log_eval`), as ln T - 2 ln rpm > ln(limit * rho A (Omega R / rpm)^2 sigma): no
+        division and no rpm (tests/test_kernels.py)."""
+        return log_thrust - 2.0 * log_rpm > jnp.log(limit * self._loading_scale(1.0))
+
+
+def chebval(u, coef):
+    """Clenshaw evaluation of sum_k coef[k] T_k(u)."""
+    b1 = jnp.zeros_like(u)
+    b2 = jnp.zeros_like(u)
+    for c in coef[:0:-1]:
+        b1, b2 = 2.0 * u * b1 - b2 + c, b1
+    return u * b1 - b2 + coef[0]
+
+
+def _cheb_vander(u, degree: int):
+    cols = [jnp.ones_like(u), u]
+    for _ in range(2, degree + 1):
+        cols.append(2.0 * u * cols[-1] - cols[-2])
+    return jnp.stack(cols[: degree + 1], axis=-1)
+
+
+def _spd_solve(A, B):
+    """Solve ``A X = B`` for a small symmetric positive-definite ``A`` (n, n) by an unrolled
+    Cholesky factorisation in plain array operations.
+
+    Used instead of ``jnp.linalg.solve`` for the (degree+1)^2 normal equations of the fit: under
+    ``vmap`` over designs that becomes a batched LAPACK ``getrf`` custom call whose parallel batch
+    map deadlocked the jaxlib 0.10.2 CPU runtime on this 2-core machine (two CPU devices, 512+
+    designs; one device, 4096 designs: every pool thread waiting in ``ParallelBatchMap``,
+    benchmarks/NOTES.md). n = 11 here: ~n^3/6 multiply-adds, negligible next to the BEMT."""
+    n = A.shape[-1]
+    L = jnp.zeros_like(A)
+    for j in range(n):
+        col = A[j:, j] - L[j:, :j] @ L[j, :j]
+        L = L.at[j:, j].set(col / jnp.sqrt(col[0]))
+    Y = jnp.asarray(B)
+    for j in range(n):  # forward substitution, L Y = B
+        Y = Y.at[j].set((Y[j] - L[j, :j] @ Y[:j]) / L[j, j])
+    X = Y
+    for j in reversed(range(n)):  # back substitution, L^T X = Y
+        X = X.at[j].set((X[j] - L[j + 1 :, j] @ X[j + 1 :]) / L[j, j])
+    return X
+
+
+def power_curve(
+    rotor: Rotor,
+    polar: Polar,
+    thrust_lo_N,
+    thrust_hi_N,
+    atmosphere: Atmosphere | None = None,
+    options: BemtOptions | None = None,
+    *,
+    n_samples: int = 24,
+    degree: int = 10,
+) -> PowerCurve:
+    """Sample hover BEMT over RPM so that the thrusts cover [thrust_lo_N, thrust_hi_N] and fit.
+
+    The RPM span comes from C_T at a reference tip speed (C_T depends on RPM only through Re),
+    widened by 25 % each way; RPM samples are Chebyshev-distributed in ln(RPM).
+    """
+    atm = Atmosphere() if atmosphere is None else atmosphere
+    dtype = rotor.radius_m.dtype
+    rpm_ref = 150.0 / rotor.radius_m * 60.0 / (2.0 * jnp.pi)
+    ref = hover(rotor, polar, rpm_ref, atm, options)
+    # A rotor whose C_T is below CT_MIN makes no thrust (e.g. a symmetric section at zero pitch
+    # gives C_T ~ 1e-100 from rounding): flagged NO_THRUST with a benign, zero-gradient curve.
+    lifts = ref.C_T > CT_MIN
+    ct_ref = jnp.where(lifts, ref.C_T, 1.0)
+
+    def rpm_for(t):
+        omega = jnp.sqrt(t / (atm.density_kg_m3 * jnp.pi * rotor.radius_m**4 * ct_ref))
+        return omega * 60.0 / (2.0 * jnp.pi)
+
+    x_lo = jnp.log(rpm_for(jnp.asarray(thrust_lo_N, dtype)) / 1.25)
+    x_hi = jnp.log(rpm_for(jnp.asarray(thrust_hi_N, dtype)) * 1.25)
+    # no stop_gradient on the span: the fit is not exact where the BEMT has stall steps, so
+    # where the samples sit matters, and the span moves with the design (AD must see that)
+    k = jnp.arange(n_samples, dtype=dtype)
+    nodes = -jnp.cos(jnp.pi * (k + 0.5) / n_samples)  # Chebyshev nodes in (-1, 1), ascending
+    rpms = jnp.exp(0.5 * (x_lo + x_hi) + 0.5 * (x_hi - x_lo) * nodes)
+    perf = jax.vmap(lambda n: hover(rotor, polar, n, atm, options))(rpms)
+    thrust = perf.thrust_N
+    good = (thrust > 0) & (perf.power_W > 0)
+    monotone = jnp.all(jnp.diff(thrust) > 0)
+    ok = jnp.all(good) & monotone & lifts
+    # where not ok, fit a placeholder P ~ T^1.5 on unit thrusts (double where: finite gradients)
+    fallback_t = jnp.exp(k / n_samples)
+    safe_t = jnp.where(ok, jnp.where(good, thrust, 1.0), fallback_t)
+    safe_p = jnp.where(ok, jnp.where(good, perf.power_W, 1.0), fallback_t**1.5)
+    lt = jnp.log(safe_t)
+    lo = lt[0]
+    hi = jnp.where(ok, lt[-1], lt[0] + 1.0)
+    u = jnp.clip((2.0 * lt - (lo + hi)) / (hi - lo), -1.0, 1.0)
+    V = _cheb_vander(u, degree)
+    gram = V.T @ V + 1e-12 * jnp.eye(degree + 1, dtype=dtype)
+    coef_p, coef_n = _spd_solve(gram, V.T @ jnp.stack([jnp.log(safe_p), jnp.log(rpms)], -1)).T
+    status = jnp.bitwise_or.reduce(perf.status) | jnp.where(ok, 0, int(RotorStatus.NO_THRUST))
+    status = status | jnp.where(lifts, 0, int(RotorStatus.NO_THRUST))
+    return PowerCurve(
+        log_thrust_lo=lo,
+        log_thrust_hi=hi,
+        coef_log_power=coef_p,
+        coef_log_rpm=coef_n,
+        radius_m=rotor.radius_m,
+        density_kg_m3=jnp.asarray(atm.density_kg_m3, dtype),
+        solidity=rotor.solidity,
+        status=status.astype(jnp.int32),
+    )

@@ -1,0 +1,359 @@
+"""The constrained search: optax over every stage count and starting point at once, and the
+grid-search proof (see :mod:`stagedrone_jax.analyses.codesign`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax import Array
+
+from stagedrone_jax.analyses.codesign.problem import (
+    CodesignProblem,
+    Evaluation,
+    design_of,
+    design_vector,
+    evaluate,
+    evaluate_with,
+    propulsion_for,
+)
+
+# --------------------------------------------------------------------------------------------
+# Optimiser: optax Adam, vmapped over (stage count, start), penalty + projection
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizerSettings:
+    """Settings of :func:`optimize` (plain Python; static under jit)."""
+
+    n_starts: int = 3
+    n_steps: int = 200
+    learning_rate: float = 0.02
+    penalty_start: float = 10.0
+    penalty_end: float = 1e4
+    margin: float = 1e-4  # penalise g > -margin, so the iterates settle strictly inside
+    seed: int = 0
+    chunk: int = 10  # steps per compiled call (progress and checkpoints in between)
+
+
+def _penalty(ev: Evaluation, mu, margin):
+    stage = jnp.sum(jax.nn.relu(ev.stage_g + margin) ** 2)
+    budget = jax.nn.relu(ev.g[-1] + margin) ** 2  # always 0 in max_endurance mode
+    return mu * (stage + budget)
+
+
+def _signed_objective(problem, ev: Evaluation):
+    """Minimised quantity, normalised: mass / budget, or -endurance / reference endurance."""
+    if problem.mode == "target":
+        return ev.objective / problem.objective_scale
+    return -ev.objective / problem.objective_scale
+
+
+def _lane_loss(problem, fixed_design: bool, u, z, n_stages, mu, margin):
+    if fixed_design:
+        design = problem.baseline
+    else:
+        design = design_of(box_to_design(problem, u))
+    ev = evaluate(problem, design, z, n_stages)
+    obj = _signed_objective(problem, ev)
+    return obj + _penalty(ev, mu, margin), (obj, ev)
+
+
+def box_to_design(problem: CodesignProblem, u) -> Array:
+    """Design vector of box coordinates ``u`` in [0, 1]^4 (clipped into the box)."""
+    lo, hi = problem.lower, problem.upper
+    return jnp.clip(lo + u * (hi - lo), lo, hi)
+
+
+def _optimizer(settings: OptimizerSettings):
+    sched = optax.cosine_decay_schedule(settings.learning_rate, settings.n_steps, alpha=0.02)
+    return optax.adam(sched)
+
+
+class OptState(eqx.Module):
+    """Optimiser state for all lanes (leading axis = lane); plain arrays, checkpointable."""
+
+    step: Array
+    u: Array  # (L, 4) design in [0, 1] box coordinates
+    z: Array  # (L, I_max) allocation logits
+    adam: tuple
+    best_obj: Array  # (L,) best feasible normalised objective (inf = none yet)
+    best_u: Array
+    best_z: Array
+
+
+def _lanes(problem: CodesignProblem, n_starts: int):
+    counts = np.arange(1, problem.max_stages + 1)
+    return np.repeat(counts, n_starts), np.tile(np.arange(n_starts), len(counts))
+
+
+def initial_state(problem: CodesignProblem, settings: OptimizerSettings, fixed_design: bool):
+    n_starts = 1 if fixed_design else settings.n_starts
+    n_lane, start = _lanes(problem, n_starts)
+    lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
+    base = np.clip((np.asarray(design_vector(problem.baseline)) - lo) / (hi - lo), 0.0, 1.0)
+    rng = np.random.default_rng(settings.seed)
+    starts = np.vstack([base[None], rng.uniform(0.1, 0.9, size=(max(n_starts - 1, 0), 4))])
+    u = starts[start]
+    z = np.zeros((len(n_lane), problem.max_stages))
+    params = (jnp.asarray(u), jnp.asarray(z))
+    adam = jax.vmap(_optimizer(settings).init)(params)
+    L = len(n_lane)
+    return (
+        OptState(
+            step=jnp.asarray(0, jnp.int32),
+            u=params[0],
+            z=params[1],
+            adam=adam,
+            best_obj=jnp.full((L,), jnp.inf),
+            best_u=params[0],
+            best_z=params[1],
+        ),
+        jnp.asarray(n_lane),
+    )
+
+
+def initial_logits(problem: CodesignProblem) -> Array:
+    """(I_max, I_max) starting logits per stage count: zeros, the paper's uniform split."""
+    return jnp.zeros((problem.max_stages, problem.max_stages))
+
+
+@functools.partial(jax.jit, static_argnames=("settings", "fixed_design", "n_steps"))
+def _run_chunk(problem, state: OptState, n_lane, *, settings, fixed_design, n_steps):
+    opt = _optimizer(settings)
+    total = settings.n_steps
+    ratio = settings.penalty_end / settings.penalty_start
+
+    def lane_step(u, z, adam, best_obj, best_u, best_z, n, mu):
+        (loss, (obj, ev)), (gu, gz) = jax.value_and_grad(
+            lambda uu, zz: _lane_loss(problem, fixed_design, uu, zz, n, mu, settings.margin),
+            argnums=(0, 1),
+            has_aux=True,
+        )(u, z)
+        if fixed_design:
+            gu = jnp.zeros_like(gu)
+        ok = ev.feasible & jnp.isfinite(obj)
+        better = ok & (obj < best_obj)
+        best_obj = jnp.where(better, obj, best_obj)
+        best_u = jnp.where(better, u, best_u)
+        best_z = jnp.where(better, z, best_z)
+        gu = jnp.where(jnp.isfinite(gu), gu, 0.0)
+        gz = jnp.where(jnp.isfinite(gz), gz, 0.0)
+        updates, adam = opt.update((gu, gz), adam, (u, z))
+        u, z = optax.apply_updates((u, z), updates)
+        u = jnp.clip(u, 0.0, 1.0)
+        viol = jnp.max(jnp.maximum(ev.g, 0.0))
+        return (u, z, adam, best_obj, best_u, best_z), (obj, viol)
+
+    def step(st: OptState, _):
+        frac = jnp.minimum(st.step / jnp.maximum(total - 1, 1), 1.0)
+        mu = settings.penalty_start * ratio**frac
+        out, hist = jax.vmap(lane_step, in_axes=(0, 0, 0, 0, 0, 0, 0, None))(
+            st.u, st.z, st.adam, st.best_obj, st.best_u, st.best_z, n_lane, mu
+        )
+        new = OptState(st.step + 1, *out)
+        # a chunk always has the same length (one compilation); steps past the end are no-ops
+        live = st.step < total
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, st)
+        return new, hist
+
+    return jax.lax.scan(step, state, None, length=n_steps)
+
+
+class CodesignResult(eqx.Module):
+    """Best feasible design per lane and per stage count, and the search history."""
+
+    n_lane: Array  # (L,) stage count of each lane
+    best_obj: Array  # (L,) best feasible normalised objective (inf = none)
+    best_design: Array  # (L, 4) design variables
+    best_logits: Array  # (L, I_max)
+    history_obj: Array  # (steps, L) normalised objective (without penalty)
+    history_violation: Array  # (steps, L) largest constraint violation (0 = feasible)
+    n_evaluations: int = eqx.field(static=True)  # value-and-gradient evaluations
+    fixed_design: bool = eqx.field(static=True)
+
+
+def optimize(
+    problem: CodesignProblem,
+    settings: OptimizerSettings = OptimizerSettings(),
+    *,
+    fixed_design: bool = False,
+    state: OptState | None = None,
+    history=None,
+    callback=None,
+) -> CodesignResult:
+    """Co-design every stage count I = 1..I_max at once (vmapped lanes: I x starts).
+
+    ``fixed_design`` optimises the allocation only (the baseline propeller). ``state`` and
+    ``history`` (a pair of lists of (chunk, L) arrays) resume an interrupted run; ``callback(state,
+    history)`` is called after every chunk (progress bars, checkpoints) and may raise to stop.
+    """
+    if state is None:
+        state, n_lane = initial_state(problem, settings, fixed_design)
+    else:
+        n_lane = jnp.asarray(_lanes(problem, 1 if fixed_design else settings.n_starts)[0])
+    hist_obj, hist_viol = ([], []) if history is None else history
+    while int(state.step) < settings.n_steps:
+        k = min(settings.chunk, settings.n_steps - int(state.step))
+        state, (ho, hv) = _run_chunk(
+            problem,
+            state,
+            n_lane,
+            settings=settings,
+            fixed_design=fixed_design,
+            n_steps=settings.chunk,
+        )
+        hist_obj.append(np.asarray(ho)[:k])
+        hist_viol.append(np.asarray(hv)[:k])
+        if callback is not None:
+            callback(state, (hist_obj, hist_viol))
+    if fixed_design:
+        design = jnp.broadcast_to(design_vector(problem.baseline), state.best_u.shape)
+    else:
+        design = box_to_design(problem, state.best_u)
+    return CodesignResult(
+        n_lane=n_lane,
+        best_obj=state.best_obj,
+        best_design=design,
+        best_logits=state.best_z,
+        history_obj=np.concatenate(hist_obj) if hist_obj else np.zeros((0, len(n_lane))),
+        history_violation=np.concatenate(hist_viol) if hist_viol else np.zeros((0, len(n_lane))),
+        n_evaluations=int(settings.n_steps * len(n_lane)),
+        fixed_design=fixed_design,
+    )
+
+
+def best_per_stage_count(result: CodesignResult, max_stages: int):
+    """(I_max,) index of the best lane for each stage count (-1 where none was feasible)."""
+    obj = np.asarray(result.best_obj)
+    n = np.asarray(result.n_lane)
+    out = np.full(max_stages, -1)
+    for k in range(1, max_stages + 1):
+        idx = np.nonzero(n == k)[0]
+        j = idx[np.argmin(obj[idx])]
+        out[k - 1] = j if np.isfinite(obj[j]) else -1
+    return out
+
+
+def best_lane(result: CodesignResult) -> int:
+    """Lane of the best feasible objective overall (-1 when none is feasible)."""
+    obj = np.asarray(result.best_obj)
+    j = int(np.argmin(obj))
+    return j if np.isfinite(obj[j]) else -1
+
+
+# --------------------------------------------------------------------------------------------
+# Grid search over the same space
+# --------------------------------------------------------------------------------------------
+
+
+def simplex_grid(n_stages: int, resolution: int) -> np.ndarray:
+    """All allocations with fractions k_i / resolution, k_i >= 1, over ``n_stages`` parts."""
+    if n_stages == 1:
+        return np.ones((1, 1))
+    rows = [
+        c
+        for c in itertools.product(range(1, resolution), repeat=n_stages - 1)
+        if sum(c) < resolution
+    ]
+    arr = np.asarray(rows, float)
+    return np.hstack([arr, resolution - arr.sum(1, keepdims=True)]) / resolution
+
+
+def allocation_table(max_stages: int, resolution: int = 8, free_up_to: int = 3):
+    """(fractions (K, I_max), n_stages (K,)): for I <= ``free_up_to`` a full simplex grid, for
+    larger I the single uniform point (a dense grid over many stages is out of reach)."""
+    fr, ns = [], []
+    for n in range(1, max_stages + 1):
+        pts = simplex_grid(n, resolution) if n <= free_up_to else np.full((1, n), 1.0 / n)
+        pad = np.zeros((len(pts), max_stages))
+        pad[:, :n] = pts
+        fr.append(pad)
+        ns.append(np.full(len(pts), n))
+    return np.vstack(fr), np.concatenate(ns)
+
+
+@functools.partial(jax.jit, static_argnames=("batch",))
+def _grid_eval(problem, designs, fractions, n_stages, *, batch):
+    def one_design(vec):
+        design = design_of(vec)
+        vehicle, prop = propulsion_for(problem, design)
+
+        def one_alloc(frac, n):
+            active = jnp.arange(problem.max_stages) < n
+            ev = evaluate_with(problem, design, vehicle, prop, frac, active)
+            return jnp.where(ev.feasible, _signed_objective(problem, ev), jnp.inf)
+
+        return jax.vmap(one_alloc)(fractions, n_stages)
+
+    return jax.lax.map(one_design, designs, batch_size=batch)
+
+
+def grid_search(
+    problem: CodesignProblem,
+    points_per_variable: int = 5,
+    *,
+    alloc_resolution: int = 8,
+    free_alloc_up_to: int = 3,
+    batch: int = 64,
+):
+    """Dense vmapped grid over the design box x stage counts x allocations (same model, same
+    constraints, same feasibility test as :func:`optimize`).
+
+    Returns a dict: best normalised objective, its design vector, stage count and fractions, the
+    number of model evaluations (design x allocation points) and of BEMT power-curve builds.
+    """
+    levels = [
+        np.linspace(float(lo), float(hi), points_per_variable)
+        for lo, hi in zip(np.asarray(problem.lower), np.asarray(problem.upper), strict=True)
+    ]
+    designs = np.array(list(itertools.product(*levels)))
+    fractions, n_stages = allocation_table(problem.max_stages, alloc_resolution, free_alloc_up_to)
+    obj = np.asarray(
+        _grid_eval(
+            problem,
+            jnp.asarray(designs),
+            jnp.asarray(fractions),
+            jnp.asarray(n_stages),
+            batch=batch,
+        )
+    )
+    i, k = np.unravel_index(np.argmin(obj), obj.shape)
+    found = bool(np.isfinite(obj[i, k]))
+    return dict(
+        objective=float(obj[i, k]) if found else math.inf,
+        design=designs[i] if found else None,
+        n_stages=int(n_stages[k]) if found else None,
+        fractions=fractions[k] if found else None,
+        n_evaluations=int(obj.size),
+        n_power_curves=int(len(designs)),
+        objective_table=obj,
+        designs=designs,
+        alloc_n_stages=n_stages,
+    )
+
+
+def logits_of_fractions(fractions) -> Array:
+    """Logits whose masked softmax gives ``fractions`` (zeros where the fraction is 0)."""
+    f = jnp.asarray(fractions)
+    return jnp.where(f > 0, jnp.log(jnp.where(f > 0, f, 1.0)), 0.0)
+
+
+# --------------------------------------------------------------------------------------------
+# Reporting helpers and the `stagedrone optimize` runner
+# --------------------------------------------------------------------------------------------
+
+
+@jax.jit
+def evaluate_lanes(problem, design_vecs, logits, n_stages):
+    return jax.vmap(lambda v, z, n: evaluate(problem, design_of(v), z, n))(
+        design_vecs, logits, n_stages
+    )

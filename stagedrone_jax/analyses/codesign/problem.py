@@ -1,0 +1,408 @@
+"""The co-design problem: design variables, allocation, objectives and constraints (see
+:mod:`stagedrone_jax.analyses.codesign`)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from stagedrone_jax.components.losses import effective_vehicle
+from stagedrone_jax.numerics.rootfind import bracketed_root
+from stagedrone_jax.system.design import BladeShape, PropDesign, with_design
+from stagedrone_jax.system.models import Models, make_propulsion
+from stagedrone_jax.system.staging import (
+    StageStatus,
+    endurance_upper_bound_h,
+    run_stages,
+    single_battery_endurance_h,
+)
+from stagedrone_jax.system.vehicle import Propulsion, Vehicle
+
+#: Design variables in vector order (units in the names).
+DESIGN_NAMES = ("radius_m", "solidity", "twist_deg", "pitch_075_deg")
+#: Per-stage constraints (normalised g <= 0 is feasible).
+STAGE_CONSTRAINTS = (
+    "tip_mach",
+    "blade_loading",
+    "motor_current",
+    "motor_power",
+    "motor_thrust",
+    "pack_capacity_min",
+    "pack_capacity_max",
+)
+#: Every constraint reported, in order: the radius frame limit, the per-stage ones, the budget.
+CONSTRAINT_NAMES = ("radius", *STAGE_CONSTRAINTS, "battery_budget")
+ACTIVE_TOL = 1e-3  # a constraint with g >= -ACTIVE_TOL (0.1 % of its limit) is reported active
+
+# --------------------------------------------------------------------------------------------
+# Problem definition
+# --------------------------------------------------------------------------------------------
+
+
+class CodesignProblem(eqx.Module):
+    """One co-design problem: the models, the fixed blade details, limits and box bounds.
+
+    Attributes:
+        models: the case's model PyTrees (its rotor is replaced by each design).
+        shape: blade details not designed (blade count, root cut-out, taper, stations).
+        baseline: the case's own propeller (the paper's).
+        lower, upper: (4,) box bounds of (radius_m, solidity, twist_deg, pitch_075_deg); the
+            radius upper bound is the frame limit.
+        target_h: target endurance [h] (mode "target").
+        max_tip_mach: tip Mach limit [-] (default 0.6).
+        objective_scale: objective normaliser (budget [kg] or reference endurance [h]).
+        mode: "target" (least total pack mass) or "max_endurance" (longest endurance).
+        max_stages: I_max, the allocation vector length (static).
+    """
+
+    models: Models
+    shape: BladeShape
+    baseline: PropDesign
+    lower: Array
+    upper: Array
+    target_h: Array
+    max_tip_mach: Array
+    objective_scale: Array
+    mode: str = eqx.field(static=True, default="target")
+    max_stages: int = eqx.field(static=True, default=16)
+
+
+def design_vector(design: PropDesign) -> Array:
+    """(4,) array of the design variables in :data:`DESIGN_NAMES` order."""
+    return jnp.stack([jnp.asarray(getattr(design, k), float) for k in DESIGN_NAMES], -1)
+
+
+def design_of(vec) -> PropDesign:
+    """Inverse of :func:`design_vector` (leading axes are kept)."""
+    vec = jnp.asarray(vec)
+    return PropDesign(*(vec[..., i] for i in range(len(DESIGN_NAMES))))
+
+
+def make_problem(
+    models: Models,
+    shape: BladeShape,
+    baseline: PropDesign,
+    *,
+    mode: str,
+    target_h,
+    max_stages: int,
+    max_radius_m,
+    min_radius_m,
+    solidity_range,
+    twist_range_deg,
+    pitch_range_deg,
+    max_tip_mach: float,
+) -> CodesignProblem:
+    """Build a :class:`CodesignProblem`. Every setting is given: their defaults live in one place,
+    the config's ``[optimize]`` section (:func:`stagedrone_jax.io.builders.problem_from_config`).
+    ``max_radius_m = None`` is the baseline radius (the frame limit), ``min_radius_m = None`` half
+    of the limit, ``target_h`` is ignored in max-endurance mode."""
+    if mode not in ("target", "max_endurance"):
+        raise ValueError(f"mode must be 'target' or 'max_endurance', not {mode!r}")
+    if mode == "target" and target_h is None:
+        raise ValueError("target mode needs target_h")
+    r0 = float(baseline.radius_m)
+    r_hi = r0 if max_radius_m is None else float(max_radius_m)
+    r_lo = 0.5 * r_hi if min_radius_m is None else float(min_radius_m)
+    lower = jnp.array([r_lo, solidity_range[0], twist_range_deg[0], pitch_range_deg[0]], float)
+    upper = jnp.array([r_hi, solidity_range[1], twist_range_deg[1], pitch_range_deg[1]], float)
+    if not bool(jnp.all(upper > lower)):
+        raise ValueError(f"empty design box: lower {lower.tolist()} upper {upper.tolist()}")
+    veh = models.vehicle
+    if mode == "target":
+        scale = jnp.asarray(veh.battery_budget_kg, float)
+    else:  # a reference endurance: one pack of the whole budget with the baseline propeller
+        scale = _single_endurance_jit(models, baseline, shape)
+    return CodesignProblem(
+        models=models,
+        shape=shape,
+        baseline=baseline,
+        lower=lower,
+        upper=upper,
+        target_h=jnp.asarray(0.0 if target_h is None else target_h, float),
+        max_tip_mach=jnp.asarray(max_tip_mach, float),
+        objective_scale=jnp.asarray(scale, float),
+        mode=mode,
+        max_stages=int(max_stages),
+    )
+
+
+@jax.jit
+def _single_endurance_jit(models, design, shape):
+    prop = make_propulsion(with_design(models, design, shape))
+    return single_battery_endurance_h(models.vehicle, prop)[0]
+
+
+# --------------------------------------------------------------------------------------------
+# Allocation and the staging evaluations
+# --------------------------------------------------------------------------------------------
+
+
+def allocation_fractions(logits, n_stages):
+    """(fractions, active): ``softmax`` over the first ``n_stages`` entries, exactly 0 beyond.
+
+    Fractions are strictly positive on active stages, so every pack exists."""
+    logits = jnp.asarray(logits)
+    active = jnp.arange(logits.shape[-1]) < n_stages
+    z = jnp.where(active, logits, -jnp.inf)
+    return jax.nn.softmax(z, axis=-1), active
+
+
+def vehicle_with_budget(vehicle: Vehicle, budget_kg=None) -> Vehicle:
+    """``vehicle`` with another battery budget and the same dry mass (None: unchanged)."""
+    if budget_kg is None:
+        return vehicle
+    budget = jnp.asarray(budget_kg, float)
+    return eqx.tree_at(
+        lambda v: (v.takeoff_mass_kg, v.battery_budget_kg),
+        vehicle,
+        (vehicle.dry_mass_kg + budget, budget),
+    )
+
+
+def propulsion_for(problem_or_models, design: PropDesign, shape=None, budget_kg=None):
+    """(vehicle, propulsion) for one design: the power curve over the thrusts of that vehicle
+    (exactly what :func:`stagedrone_jax.system.models.make_propulsion` builds for ``stagedrone
+    sweep``)."""
+    if isinstance(problem_or_models, CodesignProblem):
+        models, shape = problem_or_models.models, problem_or_models.shape
+    else:
+        models = problem_or_models
+    veh = vehicle_with_budget(models.vehicle, budget_kg)
+    m = eqx.tree_at(lambda mm: mm.vehicle, with_design(models, design, shape), veh)
+    return veh, make_propulsion(m)
+
+
+def endurance_for_fractions(fractions, active, vehicle: Vehicle, prop: Propulsion, n_iter=40):
+    """Longest endurance [h] whose packs, with durations ``E * fractions``, weigh exactly the
+    budget: a bracketed root on E (implicit differentiation), as ``max_endurance_mode`` does for
+    the uniform split. Returns (E, bracketed)."""
+    e_hi = jax.lax.stop_gradient(endurance_upper_bound_h(vehicle, prop))
+    budget = effective_vehicle(vehicle, prop.losses).battery_budget_kg
+
+    def excess(e_h):
+        _, total, _ = run_stages(e_h * fractions, active, vehicle, prop)
+        return total - budget
+
+    e_h, ok = bracketed_root(excess, jnp.zeros_like(e_hi), e_hi, n_iter)
+    return jnp.where(ok, e_h, 0.0), ok
+
+
+class Evaluation(eqx.Module):
+    """One (design, allocation, stage count) evaluated.
+
+    Attributes:
+        objective: total pack mass [kg] (target) or endurance [h] (max_endurance).
+        total_battery_mass_kg, endurance_h: both figures.
+        durations_h, pack_mass_kg, capacity_mAh: (I_max,) per stage (0 beyond the count).
+        stage_g: (I_max, 7) normalised per-stage constraint values (g <= 0 holds).
+        g: (9,) normalised constraint values in :data:`CONSTRAINT_NAMES` order (max over stages).
+        tip_mach, ct_over_sigma, current_A, power_W, thrust_N: largest over the stages (per
+            motor / rotor).
+        status: staging :class:`~stagedrone_jax.system.staging.StageStatus` bits.
+        feasible: every constraint holds (g <= 0) and status == 0.
+    """
+
+    objective: Array
+    total_battery_mass_kg: Array
+    endurance_h: Array
+    durations_h: Array
+    pack_mass_kg: Array
+    capacity_mAh: Array
+    stage_g: Array
+    g: Array
+    tip_mach: Array
+    ct_over_sigma: Array
+    current_A: Array
+    power_W: Array
+    thrust_N: Array
+    status: Array
+    feasible: Array
+
+
+def _ratio(x, limit):
+    """x / limit - 1 with an infinite limit giving -1 (finite value and gradient)."""
+    finite = jnp.isfinite(limit)
+    return jnp.where(finite, x / jnp.where(finite, limit, 1.0) - 1.0, -1.0)
+
+
+def evaluate_with(problem: CodesignProblem, design, vehicle, prop, fractions, active):
+    """Evaluate one allocation given the design's vehicle and propulsion (no BEMT inside)."""
+    pack = prop.pack
+    if problem.mode == "target":
+        durations = problem.target_h * fractions
+        solved = jnp.asarray(True)
+    else:
+        e_h, solved = endurance_for_fractions(fractions, active, vehicle, prop)
+        durations = e_h * fractions
+    detail, total, status = run_stages(durations, active, vehicle, prop)
+    status = status | jnp.where(solved, 0, int(StageStatus.NO_SOLUTION))
+    n_rot = vehicle.n_rotors
+    motor = problem.models.motor
+    volts = pack.nominal_voltage_V
+    radius = design.radius_m
+    mach = (
+        detail.rpm * (2.0 * jnp.pi / 60.0) * radius / problem.models.atmosphere.speed_of_sound_m_s
+    )
+    ct_s = prop.curve.ct_over_sigma(detail.thrust_N, detail.rpm)
+    p_motor = detail.electrical_power_W / n_rot
+    current = p_motor / volts
+    cap = detail.capacity_mAh
+    c_lo, c_hi = pack.capacity_range_mAh[0], pack.capacity_range_mAh[1]
+    stage_g = jnp.stack(
+        [
+            mach / problem.max_tip_mach - 1.0,
+            ct_s / vehicle.stall_ct_over_sigma - 1.0,
+            _ratio(current, motor.max_current_A),
+            _ratio(p_motor, motor.max_power_W),
+            _ratio(detail.thrust_N, motor.max_thrust_N),
+            1.0 - cap / c_lo,
+            cap / c_hi - 1.0,
+        ],
+        -1,
+    )
+    stage_g = jnp.where(active[:, None], stage_g, -1.0)
+    g_radius = (radius - problem.upper[0]) / problem.upper[0]  # exactly 0 on the bound
+    g_budget = total / vehicle.battery_budget_kg - 1.0
+    if problem.mode == "max_endurance":  # the packs are the budget at the endurance root
+        g_budget = jnp.minimum(g_budget, 0.0)
+    g = jnp.concatenate([g_radius[None], jnp.max(stage_g, 0), g_budget[None]])
+    status = (
+        status & ~int(StageStatus.BUDGET_EXCEEDED) if problem.mode == "max_endurance" else status
+    )
+    endurance = jnp.sum(detail.duration_h)
+    feasible = jnp.all(g <= 0.0) & (status == 0)
+
+    def amax(x):
+        return jnp.max(jnp.where(active, x, -jnp.inf))
+
+    return Evaluation(
+        objective=total if problem.mode == "target" else endurance,
+        total_battery_mass_kg=total,
+        endurance_h=endurance,
+        durations_h=detail.duration_h,
+        pack_mass_kg=detail.pack_mass_kg,
+        capacity_mAh=cap,
+        stage_g=stage_g,
+        g=g,
+        tip_mach=amax(mach),
+        ct_over_sigma=amax(ct_s),
+        current_A=amax(current),
+        power_W=amax(p_motor),
+        thrust_N=amax(detail.thrust_N),
+        status=status,
+        feasible=feasible,
+    )
+
+
+def evaluate(problem: CodesignProblem, design: PropDesign, logits, n_stages, budget_kg=None):
+    """Evaluate a design and an allocation (``softmax(logits)`` over ``n_stages`` stages)."""
+    vehicle, prop = propulsion_for(problem, design, budget_kg=budget_kg)
+    frac, active = allocation_fractions(logits, n_stages)
+    return evaluate_with(problem, design, vehicle, prop, frac, active)
+
+
+# --------------------------------------------------------------------------------------------
+# The three objectives as plain functions
+# --------------------------------------------------------------------------------------------
+
+
+def battery_mass_at_target(
+    models: Models,
+    shape: BladeShape,
+    design: PropDesign,
+    logits,
+    n_stages,
+    target_h,
+    budget_kg=None,
+):
+    """Total pack mass [kg] meeting ``target_h`` [h] with the split ``softmax(logits)`` over
+    ``n_stages`` stages (take-off mass = dry + budget; ``budget_kg`` None = the model's)."""
+    vehicle, prop = propulsion_for(models, design, shape, budget_kg)
+    frac, active = allocation_fractions(logits, n_stages)
+    _, total, _ = run_stages(target_h * frac, active, vehicle, prop)
+    return total
+
+
+def endurance_at_budget(
+    models: Models, shape: BladeShape, design: PropDesign, logits, n_stages, budget_kg=None
+):
+    """Hover endurance [h] when the budget is spent on ``n_stages`` packs whose stage durations
+    are the fractions ``softmax(logits)`` of the endurance (zero logits = the paper's uniform
+    split; the endurance root is differentiated implicitly)."""
+    vehicle, prop = propulsion_for(models, design, shape, budget_kg)
+    frac, active = allocation_fractions(logits, n_stages)
+    e_h, _ = endurance_for_fractions(frac, active, vehicle, prop)
+    return e_h
+
+
+def _newton_lower_root(g, x0, x_max, n_iter: int):
+    """Lower root of a concave, increasing-at-x0 scalar ``g`` with g(x0) < 0: Newton from x0
+    (monotone from the left for concave g). Returns (x, converged)."""
+
+    def body(_, x):
+        gx, dg = jax.jvp(g, (x,), (jnp.ones_like(x),))
+        ok = dg > 0
+        step = jnp.where(ok, -gx / jnp.where(ok, dg, 1.0), 0.0)
+        return jnp.clip(x + step, x0, x_max)
+
+    x = jax.lax.fori_loop(0, n_iter, body, x0)
+    gx = g(x)
+    return x, (jnp.abs(gx) <= 1e-9 * jnp.abs(x)) & (x < x_max)
+
+
+def takeoff_mass_for_target(
+    models: Models,
+    shape: BladeShape,
+    design: PropDesign,
+    logits,
+    n_stages,
+    target_h,
+    dry_mass_kg=None,
+    *,
+    max_takeoff_mass_kg=None,
+    n_iter: int = 30,
+):
+    """Self-consistent take-off mass [kg] carrying exactly the packs it needs for ``target_h``.
+
+    W solves W = dry + sum(packs(W)) (the lower root: the one a growing design reaches first),
+    with the split ``softmax(logits)`` over ``n_stages``; ``dry_mass_kg`` (payload included)
+    defaults to the model's. The power curve covers the thrusts of vehicles up to
+    ``max_takeoff_mass_kg`` (default 2 x the model's take-off mass). Differentiated implicitly
+    (``lax.custom_root``). Returns (W [kg], converged): not converged = no weight closes (the
+    packs grow faster than the weight they lift, or W would exceed the maximum).
+    """
+    veh0 = models.vehicle
+    dry = veh0.dry_mass_kg if dry_mass_kg is None else jnp.asarray(dry_mass_kg, float)
+    w_max = (
+        2.0 * veh0.takeoff_mass_kg
+        if max_takeoff_mass_kg is None
+        else jnp.asarray(max_takeoff_mass_kg, float)
+    )
+    w_max = jax.lax.stop_gradient(w_max)
+    span = eqx.tree_at(
+        lambda v: (v.takeoff_mass_kg, v.battery_budget_kg), veh0, (w_max, w_max - dry)
+    )
+    m = eqx.tree_at(lambda mm: mm.vehicle, with_design(models, design, shape), span)
+    prop = make_propulsion(m)
+    frac, active = allocation_fractions(logits, n_stages)
+    dur = target_h * frac
+
+    def excess(w):
+        veh = eqx.tree_at(lambda v: (v.takeoff_mass_kg, v.battery_budget_kg), veh0, (w, w - dry))
+        _, total, _ = run_stages(dur, active, veh, prop)
+        return w - dry - total
+
+    def solve(f, x0):
+        x, ok = _newton_lower_root(f, jax.lax.stop_gradient(dry), w_max, n_iter)
+        return x, ok.astype(x.dtype)
+
+    def tangent_solve(f, y):
+        slope = f(jnp.ones_like(y))
+        safe = jnp.abs(slope) > 0
+        return jnp.where(safe, y / jnp.where(safe, slope, 1.0), 0.0)
+
+    w, ok = jax.lax.custom_root(excess, dry, solve, tangent_solve, has_aux=True)
+    return w, jax.lax.stop_gradient(ok) > 0.5

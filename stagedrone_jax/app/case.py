@@ -1,0 +1,278 @@
+"""One case end to end: config -> evaluated arrays -> a JSON-able document, table, CSV, figures."""
+
+from __future__ import annotations
+
+import csv
+import io
+import pathlib
+
+import jax
+import numpy as np
+
+from stagedrone_jax.analyses.case import evaluate_allocation, evaluate_sweep, to_numpy
+from stagedrone_jax.analyses.uncertainty import monte_carlo
+from stagedrone_jax.app.plots import plot_case
+from stagedrone_jax.io.builders import build_models, build_spreads
+from stagedrone_jax.io.config import Config, ConfigError, LossesConfig
+from stagedrone_jax.io.serialize import dumps_json
+from stagedrone_jax.io.serialize import num as _num
+from stagedrone_jax.io.writer import atomic_write_text
+from stagedrone_jax.system.staging import reason_text
+
+
+def _stage_rows(detail, k, n):
+    rows = []
+    t0 = 0.0
+    for i in range(n):
+        dur_min = float(detail.duration_h[k][i]) * 60.0
+        rows.append(
+            {
+                "stage": i + 1,
+                "start_min": _num(t0),
+                "duration_min": _num(dur_min),
+                "weight_kg": _num(detail.weight_kg[k][i]),
+                "pack_mass_kg": _num(detail.pack_mass_kg[k][i]),
+                "capacity_mAh": _num(detail.capacity_mAh[k][i]),
+                "power_W": _num(detail.electrical_power_W[k][i]),
+                "shaft_power_per_rotor_W": _num(detail.shaft_power_W[k][i]),
+                "rpm": _num(detail.rpm[k][i]),
+            }
+        )
+        t0 += dur_min
+    return rows
+
+
+def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None) -> dict:
+    """Evaluate a case and return the ``sweep.json`` document (standard JSON types only).
+
+    ``samples`` > 0 (default: the config's ``uncertainty.samples``) adds a Monte Carlo block
+    ``doc["uncertainty"]`` (see :mod:`stagedrone_jax.analyses.uncertainty`); ``seed`` overrides
+    ``uncertainty.seed``."""
+    models = build_models(cfg)
+    mission = cfg.mission
+    base = {
+        "case": cfg.case.name,
+        "description": cfg.case.description,
+        "mode": mission.mode,
+        "units": {"mass": "kg", "endurance": "min", "power": "W (electrical, whole vehicle)"},
+        "inputs": {
+            "takeoff_mass_kg": cfg.vehicle.takeoff_mass_kg,
+            "battery_budget_kg": _num(cfg.vehicle.battery_budget),
+            "dry_mass_kg": _num(cfg.vehicle.dry_mass_kg),
+            "n_rotors": cfg.vehicle.n_rotors,
+            "cells": cfg.battery.cells,
+            "nominal_voltage_V": _num(float(models.pack.nominal_voltage_V)),
+        },
+    }
+    if mission.durations_min:
+        dur_h = np.asarray(mission.durations_min, float) / 60.0
+        r = to_numpy(evaluate_allocation(models, dur_h))
+        n = len(dur_h)
+        d = r["detail"]
+        one = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], d)
+        status = int(r["status"])
+        e1 = float(r["single_endurance_h"]) * 60.0
+        total = float(r["total"])
+        base.update(
+            mode="allocation",
+            stage_counts=[n],
+            total_battery_mass_kg=[_num(total)],
+            endurance_min=[_num(dur_h.sum() * 60.0)],
+            feasible=[status == 0],
+            infeasible_reason=[reason_text(status) or None],
+            best={
+                "stages": n if status == 0 else None,
+                "total_battery_mass_kg": _num(total),
+                "endurance_min": _num(dur_h.sum() * 60.0),
+            },
+            single_battery={
+                "battery_mass_kg": _num(cfg.vehicle.battery_budget),
+                "endurance_min": _num(e1),
+            },
+            improvement_pct=_num((dur_h.sum() * 60.0 / e1 - 1.0) * 100.0),
+            best_stages_detail=_stage_rows(one, 0, n),
+            power_vs_time={str(n): _stage_rows(one, 0, n)},
+        )
+        return base
+    target_h = (mission.target_endurance_min or 0.0) / 60.0
+    plot = [s for s in mission.plot_stages if 1 <= s <= mission.max_stages] or [1]
+    r = to_numpy(
+        evaluate_sweep(
+            models,
+            target_h,
+            np.asarray(plot),
+            mode=mission.mode,
+            max_stages=mission.max_stages,
+        )
+    )
+    status = r["status"].astype(int)
+    feasible = status == 0
+    e_min = r["endurance_h"] * 60.0
+    total = r["total_battery_mass_kg"]
+    e1 = float(r["single_endurance_h"]) * 60.0
+    bi = int(r["best_index"])
+    best = None
+    if bi >= 0:
+        best = {
+            "stages": int(r["stage_counts"][bi]),
+            "total_battery_mass_kg": _num(total[bi]),
+            "endurance_min": _num(e_min[bi]),
+        }
+        e_best = target_h * 60.0 if mission.mode == "target" else float(e_min[bi])
+        improvement = (e_best / e1 - 1.0) * 100.0
+    else:
+        best = {"stages": None, "total_battery_mass_kg": None, "endurance_min": None}
+        improvement = float("nan")
+    details = r["details"]
+    counts = r["detail_counts"].astype(int)
+    base.update(
+        stage_counts=r["stage_counts"].astype(int).tolist(),
+        total_battery_mass_kg=[
+            _num(v) if f or mission.mode == "target" else None
+            for v, f in zip(total, feasible, strict=True)
+        ],
+        endurance_min=[
+            _num(v) if f or mission.mode == "target" else None
+            for v, f in zip(e_min, feasible, strict=True)
+        ],
+        feasible=feasible.tolist(),
+        infeasible_reason=[reason_text(s) or None for s in status],
+        best=best,
+        single_battery={
+            "battery_mass_kg": _num(cfg.vehicle.battery_budget),
+            "endurance_min": _num(e1),
+            "infeasible_reason": reason_text(int(r["single_status"])) or None,
+        },
+        improvement_pct=_num(improvement),
+        best_stages_detail=_stage_rows(details, 0, int(counts[0])) if bi >= 0 else [],
+        power_vs_time={
+            str(int(c)): _stage_rows(details, k + 1, int(c)) for k, c in enumerate(counts[1:])
+        },
+        hover_at_takeoff={
+            "shaft_power_per_rotor_W": _num(r["hover_shaft_power_W"]),
+            "rpm": _num(r["hover_rpm"]),
+            "ct_over_sigma": _num(r["hover_ct_over_sigma"]),
+        },
+    )
+    if mission.mode == "target":
+        base["target_endurance_min"] = mission.target_endurance_min
+    if _has_losses(cfg):
+        base["losses"] = {k: v for k, v in vars(cfg.losses).items() if v is not None}
+    n_mc = cfg.uncertainty.samples if samples is None else samples
+    if n_mc and n_mc > 0:
+        base["uncertainty"] = _monte_carlo_block(cfg, models, target_h, n_mc, seed)
+    return base
+
+
+def _has_losses(cfg) -> bool:
+    return cfg.losses != LossesConfig()
+
+
+def _monte_carlo_block(cfg, models, target_h, n_samples, seed):
+    mission = cfg.mission
+    target_min = (
+        mission.target_endurance_min
+        if mission.mode == "target"
+        else cfg.uncertainty.target_endurance_min
+    )
+    try:
+        mc = monte_carlo(
+            models,
+            mode=mission.mode,
+            target_h=target_h,
+            max_stages=mission.max_stages,
+            n_samples=int(n_samples),
+            seed=cfg.uncertainty.seed if seed is None else int(seed),
+            spreads=build_spreads(cfg),
+            target_min=target_min,
+        )
+    except ValueError as exc:
+        raise ConfigError(
+            str(cfg.source_path or "<config>"), "uncertainty.motor_efficiency_rel_std", str(exc)
+        ) from None
+    for key in ("mean", "std", "p05", "p50", "p95"):
+        mc[key] = [None if v is None else _num(v) for v in mc[key]]
+    mc["spreads"] = {k: (None if v is None else _num(v)) for k, v in mc["spreads"].items()}
+    mc["feasible_fraction"] = [_num(v) for v in mc["feasible_fraction"]]
+    if mc["p_meets_target"] is not None:
+        mc["p_meets_target"] = [_num(v) for v in mc["p_meets_target"]]
+    return mc
+
+
+# ------------------------------------------------------------------------------------------
+# Writing
+# ------------------------------------------------------------------------------------------
+
+
+def sweep_csv(doc) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    head = ["stages", "total_battery_mass_kg", "endurance_min", "feasible", "reason"]
+    mc = doc.get("uncertainty")
+    mc_cols = ["p05", "p50", "p95", "feasible_fraction", "p_meets_target"]
+    mc_index = {}
+    if mc:
+        q = mc["quantity"]
+        head += [f"mc_{q}_p05", f"mc_{q}_p50", f"mc_{q}_p95", "mc_feasible_fraction"]
+        head += ["mc_p_meets_target"]
+        mc_index = {c: j for j, c in enumerate(mc["stage_counts"])}
+    w.writerow(head)
+    for row in zip(
+        doc["stage_counts"],
+        doc["total_battery_mass_kg"],
+        doc["endurance_min"],
+        doc["feasible"],
+        doc["infeasible_reason"],
+        strict=True,
+    ):
+        row = list(row)
+        if mc:
+            j = mc_index.get(row[0])
+            for c in mc_cols:
+                vals = mc.get(c)
+                row.append(None if j is None or vals is None else vals[j])
+        w.writerow(["" if v is None else v for v in row])
+    return buf.getvalue()
+
+
+def summary_table(doc, max_rows: int = 12) -> str:
+    """Text table for the terminal: selected stage counts and the best."""
+    counts = doc["stage_counts"]
+    picks = sorted(
+        {1, 2, 3, 5, 10, 20, 50, 100, 200, 500, counts[-1]}
+        | ({doc["best"]["stages"]} if doc["best"]["stages"] else set())
+    )
+    picks = [p for p in picks if p in counts][:max_rows]
+    lines = [
+        f"case {doc['case']}  mode {doc['mode']}",
+        f"{'stages':>7} {'battery_kg':>11} {'endurance_min':>14}  status",
+    ]
+    for p in picks:
+        i = counts.index(p)
+        m = doc["total_battery_mass_kg"][i]
+        e = doc["endurance_min"][i]
+        reason = doc["infeasible_reason"][i] or "feasible"
+        mark = "  <- best" if p == doc["best"]["stages"] else ""
+        ms = "-" if m is None else f"{m:.3f}"
+        es = "-" if e is None else f"{e:.1f}"
+        lines.append(f"{p:>7} {ms:>11} {es:>14}  {reason}{mark}")
+    sb = doc["single_battery"]
+    sb_mass = "-" if sb.get("battery_mass_kg") is None else f"{sb['battery_mass_kg']:.3f}"
+    sb_end = "-" if sb.get("endurance_min") is None else f"{sb['endurance_min']:.1f}"
+    sb_text = f"single battery: {sb_mass} kg, {sb_end} min"
+    if sb.get("infeasible_reason"):
+        sb_text += f" (infeasible: {sb['infeasible_reason']})"
+    if doc["best"]["stages"] is None:
+        lines.append(f"{sb_text}; no feasible stage count")
+    elif doc["improvement_pct"] is not None:
+        lines.append(f"{sb_text}; improvement {doc['improvement_pct']} %")
+    else:
+        lines.append(sb_text)
+    return "\n".join(lines)
+
+
+def write_sweep_outputs(doc, out_dir) -> list[pathlib.Path]:
+    out_dir = pathlib.Path(out_dir)
+    atomic_write_text(out_dir / "sweep.json", dumps_json(doc))
+    atomic_write_text(out_dir / "sweep.csv", sweep_csv(doc))
+    return [out_dir / "sweep.json", out_dir / "sweep.csv", *plot_case(doc, out_dir)]

@@ -1,0 +1,502 @@
+"""``stagedrone optimize``: run the co-design of a config, checkpointed, and write
+``optimize.json``, ``optimized.toml`` (a config ``stagedrone sweep`` accepts) and
+``convergence.png``."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import pathlib
+import tempfile
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from stagedrone_jax.analyses.codesign import (
+    ACTIVE_TOL,
+    CONSTRAINT_NAMES,
+    DESIGN_NAMES,
+    CodesignProblem,
+    CodesignResult,
+    OptimizerSettings,
+    OptState,
+    best_lane,
+    best_per_stage_count,
+    design_vector,
+    evaluate_lanes,
+    grid_search,
+    initial_state,
+    optimize,
+)
+from stagedrone_jax.app.plots import pyplot
+from stagedrone_jax.io.builders import problem_from_config
+from stagedrone_jax.io.config import config_to_toml
+from stagedrone_jax.io.serialize import dumps_json
+from stagedrone_jax.io.writer import atomic_write, atomic_write_text, save_figure
+from stagedrone_jax.system.staging import reason_text
+
+
+def natural_objective(problem: CodesignProblem, value) -> float:
+    """A normalised objective as total pack mass [kg] (target) or endurance [min]."""
+    value = float(value)
+    if not math.isfinite(value):
+        return math.nan
+    s = float(problem.objective_scale)
+    return value * s if problem.mode == "target" else -value * s * 60.0
+
+
+def _num(x, digits=7):
+    x = float(x)
+    return float(f"{x:.{digits}g}") if math.isfinite(x) else None
+
+
+def entry_dict(problem: CodesignProblem, ev_i, design_vec, n_stages: int) -> dict:
+    """One evaluated design as a JSON-able dict (standard types; non-finite -> None)."""
+    n = int(n_stages)
+    g = np.asarray(ev_i.g)
+    bounds = {}
+    for k, name in enumerate(DESIGN_NAMES):
+        lo, hi = float(problem.lower[k]), float(problem.upper[k])
+        v = float(design_vec[k])
+        tol = 1e-6 * (hi - lo)
+        bounds[name] = "upper" if v >= hi - tol else "lower" if v <= lo + tol else None
+    limits = {
+        "radius": float(problem.upper[0]),
+        "tip_mach": float(problem.max_tip_mach),
+        "blade_loading": float(problem.models.vehicle.stall_ct_over_sigma),
+        "motor_current": float(problem.models.motor.max_current_A),
+        "motor_power": float(problem.models.motor.max_power_W),
+        "motor_thrust": float(problem.models.motor.max_thrust_N),
+        "pack_capacity_min": float(problem.models.pack.capacity_range_mAh[0]),
+        "pack_capacity_max": float(problem.models.pack.capacity_range_mAh[1]),
+        "battery_budget": float(problem.models.vehicle.battery_budget_kg),
+    }
+    cap = np.asarray(ev_i.capacity_mAh)[:n]
+    values = {
+        "radius": float(design_vec[0]),
+        "tip_mach": float(ev_i.tip_mach),
+        "blade_loading": float(ev_i.ct_over_sigma),
+        "motor_current": float(ev_i.current_A),
+        "motor_power": float(ev_i.power_W),
+        "motor_thrust": float(ev_i.thrust_N),
+        "pack_capacity_min": float(cap.min()),
+        "pack_capacity_max": float(cap.max()),
+        "battery_budget": float(ev_i.total_battery_mass_kg),
+    }
+    constraints = {
+        name: {
+            "value": _num(values[name]),
+            "limit": _num(limits[name]),
+            "g": _num(g[k]),
+            "active": bool(g[k] >= -ACTIVE_TOL),
+            "violated": bool(g[k] > 0.0),
+        }
+        for k, name in enumerate(CONSTRAINT_NAMES)
+    }
+    status = int(ev_i.status)
+    return {
+        "stages": n,
+        "total_battery_mass_kg": _num(ev_i.total_battery_mass_kg),
+        "endurance_min": _num(float(ev_i.endurance_h) * 60.0),
+        "feasible": bool(ev_i.feasible),
+        "status_reason": reason_text(status) or None,
+        "design": {k: _num(design_vec[i]) for i, k in enumerate(DESIGN_NAMES)},
+        "design_at_bound": bounds,
+        "durations_min": [_num(x * 60.0, 12) for x in np.asarray(ev_i.durations_h)[:n]],
+        "pack_mass_kg": [_num(x) for x in np.asarray(ev_i.pack_mass_kg)[:n]],
+        "capacity_mAh": [_num(x) for x in cap],
+        "constraints": constraints,
+        "active_constraints": [k for k, c in constraints.items() if c["active"]],
+    }
+
+
+def _index(evs, i):
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[i], evs)
+
+
+def phase_entries(problem: CodesignProblem, design_vecs, logits, n_stages):
+    """Evaluate I_max lanes (one per stage count) and return (per-I dicts, best index or -1)."""
+    evs = evaluate_lanes(problem, jnp.asarray(design_vecs), jnp.asarray(logits), n_stages)
+    out = [
+        entry_dict(problem, _index(evs, i), np.asarray(design_vecs)[i], int(n_stages[i]))
+        for i in range(len(n_stages))
+    ]
+    feas = np.asarray(evs.feasible)
+    obj = np.where(feas, np.asarray(evs.objective), np.nan)
+    if not feas.any():
+        return out, -1
+    j = int(np.nanargmin(obj) if problem.mode == "target" else np.nanargmax(obj))
+    return out, j
+
+
+def per_stage_best(problem: CodesignProblem, result: CodesignResult):
+    """(design vectors (I_max, 4), logits (I_max, I_max)) of the best lane per stage count; a
+    stage count with no feasible lane keeps the lane's starting point (reported infeasible)."""
+    idx = best_per_stage_count(result, problem.max_stages)
+    lanes_of = np.asarray(result.n_lane)
+    dv, zz = [], []
+    for k, j in enumerate(idx):
+        jj = j if j >= 0 else int(np.nonzero(lanes_of == k + 1)[0][0])
+        dv.append(np.asarray(result.best_design)[jj])
+        zz.append(np.asarray(result.best_logits)[jj] if j >= 0 else np.zeros(problem.max_stages))
+    return np.asarray(dv), np.asarray(zz)
+
+
+def optimized_config(cfg, design_vec, durations_min, note: str = ""):
+    """``cfg`` with the optimised propeller and the allocation as ``mission.durations_min``
+    (target mode: `stagedrone sweep` evaluates exactly that allocation)."""
+    rotor = dataclasses.replace(
+        cfg.rotor,
+        radius_m=float(design_vec[0]),
+        solidity=float(design_vec[1]),
+        twist_deg=float(design_vec[2]),
+        pitch_075_deg=float(design_vec[3]),
+        root_pitch_deg=None,
+    )
+    n = len(durations_min)
+    mission = dataclasses.replace(
+        cfg.mission,
+        mode="target",
+        target_endurance_min=None,
+        durations_min=tuple(float(x) for x in durations_min),
+        max_stages=max(cfg.mission.max_stages, n),
+    )
+    case = dataclasses.replace(
+        cfg.case,
+        name=f"{cfg.case.name}_optimized",
+        description=(
+            f"{cfg.case.description} -- co-designed by stagedrone optimize. {note}"
+        ).strip(),
+    )
+    return dataclasses.replace(cfg, rotor=rotor, mission=mission, case=case)
+
+
+CHECKPOINT_NAME = "optimize_checkpoint.npz"
+OUTPUT_NAMES = ("optimize.json", "optimized.toml", "convergence.png")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be resumed (another config, or unreadable)."""
+
+
+def _fingerprint(cfg) -> str:
+    text = config_to_toml(cfg).split("\n", 1)[1]  # without the header naming the source file
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _save_checkpoint(path, data: dict) -> None:
+    atomic_write(path, lambda fh: np.savez(fh, **data))
+
+
+def _load_checkpoint(path, fingerprint: str) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: cannot read the checkpoint ({exc}); use --force") from None
+    if str(data.get("fingerprint")) != fingerprint:
+        raise CheckpointError(
+            f"{path}: the checkpoint is of another config or [optimize] settings; "
+            "use --force to start over"
+        )
+    return data
+
+
+def _state_leaves(state: OptState, prefix: str) -> dict:
+    leaves = jax.tree_util.tree_leaves(state)
+    return {f"{prefix}_leaf{i}": np.asarray(x) for i, x in enumerate(leaves)}
+
+
+def _restore_state(problem, settings, fixed_design, data, prefix):
+    template, _ = initial_state(problem, settings, fixed_design)
+    leaves, treedef = jax.tree_util.tree_flatten(template)
+    restored = [jnp.asarray(data[f"{prefix}_leaf{i}"]) for i in range(len(leaves))]
+    hist = (
+        [np.asarray(data[f"{prefix}_hist_obj"])],
+        [np.asarray(data[f"{prefix}_hist_viol"])],
+    )
+    return jax.tree_util.tree_unflatten(treedef, restored), hist
+
+
+def run_optimize(cfg, out_dir, *, resume: bool = False, progress: bool = True) -> dict:
+    """`stagedrone optimize`: grid search, allocation-only and full co-design, with an atomic
+    checkpoint every ``optimize.checkpoint_every`` steps; writes ``optimize.json``,
+    ``optimized.toml`` and ``convergence.png`` to ``out_dir``. Returns the JSON document."""
+    out_dir = pathlib.Path(out_dir)
+    o = cfg.optimize
+    problem = problem_from_config(cfg)
+    settings = OptimizerSettings(
+        n_starts=o.n_starts,
+        n_steps=o.n_steps,
+        learning_rate=o.learning_rate,
+        seed=o.seed,
+        chunk=o.checkpoint_every,
+    )
+    ckpt = out_dir / CHECKPOINT_NAME
+    fp = _fingerprint(cfg)
+    data = _load_checkpoint(ckpt, fp) if resume else {}
+    data["fingerprint"] = np.asarray(fp)
+
+    if "grid_objective" not in data:
+        if progress:
+            print(f"grid search: {o.grid_points}^4 designs x stage counts x allocations ...")
+        grid = grid_search(problem, o.grid_points, alloc_resolution=o.grid_alloc_resolution)
+        data.update(
+            grid_objective=np.asarray(grid["objective"]),
+            grid_design=np.asarray(
+                grid["design"] if grid["design"] is not None else np.full(4, np.nan)
+            ),
+            grid_n_stages=np.asarray(grid["n_stages"] or 0),
+            grid_fractions=np.asarray(
+                grid["fractions"] if grid["fractions"] is not None else np.zeros(problem.max_stages)
+            ),
+            grid_n_evaluations=np.asarray(grid["n_evaluations"]),
+            grid_n_power_curves=np.asarray(grid["n_power_curves"]),
+        )
+        _save_checkpoint(ckpt, data)
+
+    phases = ([("allocation", True)] if o.compare_allocation else []) + [("codesign", False)]
+    results = {}
+    bar = tqdm(
+        total=settings.n_steps * len(phases), desc="optimize", unit="step", disable=not progress
+    )
+    try:
+        for name, fixed in phases:
+            if f"{name}_done" in data:
+                bar.update(settings.n_steps)
+                results[name] = _result_from(data, name, fixed)
+                continue
+            state = history = None
+            if f"{name}_leaf0" in data:
+                state, history = _restore_state(problem, settings, fixed, data, name)
+                bar.update(int(state.step))
+            last = [int(state.step) if state is not None else 0]
+
+            def callback(st, hist, name=name, last=last):
+                step = int(st.step)
+                bar.update(step - last[0])
+                last[0] = step
+                obj = np.asarray(hist[0][-1][-1])
+                viol = np.asarray(hist[1][-1][-1])
+                j = int(np.argmin(obj))
+                bar.set_postfix_str(
+                    f"{name} objective {natural_objective(problem, obj[j]):.4g} "
+                    f"violation {float(viol[j]):.2e}"
+                )
+                data.update(_state_leaves(st, name))
+                data[f"{name}_hist_obj"] = np.concatenate(hist[0])
+                data[f"{name}_hist_viol"] = np.concatenate(hist[1])
+                _save_checkpoint(ckpt, data)
+
+            res = optimize(
+                problem,
+                settings,
+                fixed_design=fixed,
+                state=state,
+                history=history,
+                callback=callback,
+            )
+            data.update(
+                {
+                    f"{name}_done": np.asarray(True),
+                    f"{name}_best_obj": np.asarray(res.best_obj),
+                    f"{name}_best_design": np.asarray(res.best_design),
+                    f"{name}_best_logits": np.asarray(res.best_logits),
+                    f"{name}_n_lane": np.asarray(res.n_lane),
+                    f"{name}_hist_obj": np.asarray(res.history_obj),
+                    f"{name}_hist_viol": np.asarray(res.history_violation),
+                    f"{name}_n_evaluations": np.asarray(res.n_evaluations),
+                }
+            )
+            _save_checkpoint(ckpt, data)
+            results[name] = res
+    finally:
+        bar.close()
+
+    doc = build_document(cfg, problem, data, results)
+    best = doc["optimized"]
+    if best["feasible"]:
+        toml_cfg = optimized_config(
+            cfg,
+            [best["design"][k] for k in DESIGN_NAMES],
+            best["durations_min"],
+            note=(
+                f"Optimised {doc['objective']}: {best[doc['objective']]} "
+                f"(baseline {doc['baseline'][doc['objective']]}); see optimize.json."
+            ),
+        )
+        atomic_write_text(out_dir / "optimized.toml", config_to_toml(toml_cfg))
+    atomic_write_text(out_dir / "optimize.json", dumps_json(doc))
+    plot_convergence(problem, results, out_dir / "convergence.png", doc)
+    return doc
+
+
+def _result_from(data, name, fixed) -> CodesignResult:
+    return CodesignResult(
+        n_lane=jnp.asarray(data[f"{name}_n_lane"]),
+        best_obj=jnp.asarray(data[f"{name}_best_obj"]),
+        best_design=jnp.asarray(data[f"{name}_best_design"]),
+        best_logits=jnp.asarray(data[f"{name}_best_logits"]),
+        history_obj=np.asarray(data[f"{name}_hist_obj"]),
+        history_violation=np.asarray(data[f"{name}_hist_viol"]),
+        n_evaluations=int(data[f"{name}_n_evaluations"]),
+        fixed_design=fixed,
+    )
+
+
+def _pct(new, old, mode):
+    if new is None or old is None or not old:
+        return None
+    gain = (old - new) / old if mode == "target" else (new - old) / old
+    return _num(gain * 100.0, 5)
+
+
+def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> dict:
+    """The ``optimize.json`` document from the grid and the optimiser results."""
+    n = problem.max_stages
+    counts = np.arange(1, n + 1)
+    base_vec = np.broadcast_to(np.asarray(design_vector(problem.baseline)), (n, 4))
+    base_entries, bj = phase_entries(problem, base_vec, np.zeros((n, n)), counts)
+    key = "total_battery_mass_kg" if problem.mode == "target" else "endurance_min"
+    doc = {
+        "case": cfg.case.name,
+        "mode": problem.mode,
+        "objective": key,
+        "sense": "minimise" if problem.mode == "target" else "maximise",
+        "units": {"mass": "kg", "endurance": "min", "length": "m", "angle": "deg"},
+        "target_endurance_min": _num(float(problem.target_h) * 60.0)
+        if problem.mode == "target"
+        else None,
+        "stage_counts": counts.tolist(),
+        "box": {
+            k: [_num(problem.lower[i]), _num(problem.upper[i])] for i, k in enumerate(DESIGN_NAMES)
+        },
+        "constraint_names": list(CONSTRAINT_NAMES),
+        "active_tolerance": ACTIVE_TOL,
+    }
+    doc["baseline"] = (
+        base_entries[bj] if bj >= 0 else {"stages": None, key: None, "feasible": False}
+    )
+    doc["baseline"]["allocation"] = "uniform (paper eq 3)"
+    per_i = {"baseline": base_entries}
+    for name in ("allocation", "codesign"):
+        if name not in results:
+            continue
+        dv, zz = per_stage_best(problem, results[name])
+        entries, j = phase_entries(problem, dv, zz, counts)
+        per_i[name] = entries
+        label = "free_allocation" if name == "allocation" else "optimized"
+        doc[label] = entries[j] if j >= 0 else {"stages": None, key: None, "feasible": False}
+        doc[label]["allocation"] = "free (softmax fractions of the endurance)"
+    doc["per_stage_count"] = [
+        {
+            "stages": int(c),
+            **{
+                f"{ph}_{key}": (per_i[ph][i][key] if per_i[ph][i]["feasible"] else None)
+                for ph in per_i
+            },
+        }
+        for i, c in enumerate(counts)
+    ]
+    g_obj = float(data["grid_objective"])
+    grid_nat = natural_objective(problem, g_obj) if math.isfinite(g_obj) else None
+    doc["grid_best"] = {
+        "stages": int(data["grid_n_stages"]) or None,
+        key: _num(grid_nat) if grid_nat is not None else None,
+        "design": {
+            k: _num(v) for k, v in zip(DESIGN_NAMES, np.asarray(data["grid_design"]), strict=True)
+        }
+        if grid_nat is not None
+        else None,
+        "fractions": [_num(x) for x in np.asarray(data["grid_fractions"]) if x > 0]
+        if grid_nat is not None
+        else None,
+        "points_per_variable": cfg.optimize.grid_points,
+        "alloc_resolution": cfg.optimize.grid_alloc_resolution,
+        "note": "full simplex allocation grid for up to 3 stages, uniform split beyond",
+    }
+    opt_val = doc["optimized"].get(key)
+    if grid_nat is None:
+        beats = doc["optimized"]["feasible"]
+    elif opt_val is None:
+        beats = False
+    else:
+        beats = (
+            opt_val <= grid_nat * (1 + 1e-12)
+            if problem.mode == "target"
+            else opt_val >= grid_nat * (1 - 1e-12)
+        )
+    doc["optimizer_beats_grid"] = bool(beats)
+    doc["evaluations"] = {
+        "grid_model_evaluations": int(data["grid_n_evaluations"]),
+        "grid_power_curves": int(data["grid_n_power_curves"]),
+        "optimizer_value_and_gradient_evaluations": int(results["codesign"].n_evaluations),
+        "allocation_value_and_gradient_evaluations": int(results["allocation"].n_evaluations)
+        if "allocation" in results
+        else 0,
+        "note": "one model evaluation = power curve (BEMT at 24 RPMs) + staging recursion; "
+        "the grid builds one power curve per design and reuses it for every allocation",
+    }
+    base_v = doc["baseline"].get(key)
+    free_v = doc.get("free_allocation", {}).get(key)
+    doc["gains_pct"] = {
+        "free_allocation_vs_uniform": _pct(free_v, base_v, problem.mode),
+        "codesign_vs_paper_propeller": _pct(opt_val, free_v, problem.mode)
+        if free_v is not None
+        else None,
+        "optimized_vs_baseline": _pct(opt_val, base_v, problem.mode),
+    }
+    doc["settings"] = dataclasses.asdict(cfg.optimize)
+    return doc
+
+
+def plot_convergence(problem: CodesignProblem, results: dict, path, doc) -> None:
+    """Objective and constraint violation vs step (best start per stage count), atomically."""
+    plt = pyplot()
+    path = pathlib.Path(path)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for c, (name, res) in zip(("C0", "C1"), results.items(), strict=False):
+        ho = np.asarray(res.history_obj)
+        hv = np.asarray(res.history_violation)
+        if ho.size == 0:
+            continue
+        nat = np.vectorize(lambda v: natural_objective(problem, v))(ho)
+        j = best_lane(res)
+        j = j if j >= 0 else int(np.argmin(ho[-1]))
+        for k in range(nat.shape[1]):
+            ax1.plot(nat[:, k], color=c, alpha=0.12, lw=0.7)
+        ax1.plot(nat[:, j], color=c, lw=1.8, label=f"{name}: best lane (I = {int(res.n_lane[j])})")
+        ax2.semilogy(np.maximum(hv[:, j], 1e-12), color=c, lw=1.2, label=name)
+    base = doc["baseline"].get(doc["objective"])
+    if base is not None:
+        ax1.axhline(base, color="k", ls="--", lw=1, label="baseline (paper prop, uniform)")
+    ax1.set_ylabel(doc["objective"].replace("_", " "))
+    ax1.set_title(f"{doc['case']}: co-design convergence (all lanes faint)")
+    ax1.grid(alpha=0.3)
+    ax1.legend(fontsize=8)
+    ax2.set_xlabel("optimizer step")
+    ax2.set_ylabel("largest constraint violation")
+    ax2.grid(alpha=0.3, which="both")
+    ax2.legend(fontsize=8)
+    try:
+        save_figure(fig, path, dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+
+
+def codesign_case(cfg, out_dir=None, *, progress: bool = False, **optimize_overrides) -> dict:
+    """Run the co-design of one config (``optimize_overrides`` replace ``[optimize]`` keys) and
+    return the ``optimize.json`` document (outputs written to ``out_dir`` when given)."""
+    if optimize_overrides:
+        cfg = dataclasses.replace(
+            cfg, optimize=dataclasses.replace(cfg.optimize, **optimize_overrides)
+        )
+    if out_dir is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            return run_optimize(cfg, pathlib.Path(tmp), progress=progress)
+    return run_optimize(cfg, pathlib.Path(out_dir), resume=True, progress=progress)

@@ -1,0 +1,130 @@
+"""Figures of a case: power vs time, the stage-count sweep, Monte Carlo bands.
+
+matplotlib is imported on first use (the Agg backend, no display), not when this module loads:
+a command that writes no figure never pays for it.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from stagedrone_jax.io.writer import save_figure
+
+__all__ = ["plot_case", "plot_uncertainty", "pyplot"]
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (imported here, on first use)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+_pyplot = pyplot
+
+
+def _save(fig, path: pathlib.Path) -> pathlib.Path:
+    return save_figure(fig, path, dpi=110, bbox_inches="tight")
+
+
+def plot_case(doc, out_dir) -> list[pathlib.Path]:
+    """Required power vs time for the plotted stage counts (paper Figs 9, 12, 13) and total
+    battery mass vs stage count (Fig 10). Written atomically (temp file + rename)."""
+    plt = _pyplot()
+    out_dir = pathlib.Path(out_dir)
+    written = []
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for n, rows in doc["power_vs_time"].items():
+        t, p = [], []
+        for row in rows:
+            if row["duration_min"] is None or row["power_W"] is None:
+                continue
+            t += [row["start_min"], row["start_min"] + row["duration_min"]]
+            p += [row["power_W"], row["power_W"]]
+        if t:
+            ax.plot(t, p, label=f"{n} stage{'s' if n != '1' else ''}")
+    ax.set_xlabel("flight time [min]")
+    ax.set_ylabel("required electrical power [W]")
+    ax.set_title(f"{doc['case']}: required power vs time")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    written.append(_save(fig, out_dir / "power_vs_time.png"))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    counts = np.asarray(doc["stage_counts"])
+    feas = np.asarray(doc["feasible"])
+    if doc["mode"] == "max_endurance":
+        y = np.array([np.nan if v is None else v for v in doc["endurance_min"]], float)
+        ax.set_ylabel("max endurance [min]")
+    else:
+        y = np.array([np.nan if v is None else v for v in doc["total_battery_mass_kg"]], float)
+        ax.set_ylabel("total battery mass [kg]")
+        ax.axhline(doc["inputs"]["battery_budget_kg"], color="k", ls="--", lw=1, label="budget")
+    ax.plot(counts, y, color="C0", lw=1.2)
+    ax.plot(counts[~feas], y[~feas], "x", color="C3", ms=3, label="infeasible")
+    if doc["best"]["stages"]:
+        b = doc["best"]["stages"]
+        ax.plot([b], [y[counts.tolist().index(b)]], "o", color="C2", label=f"best: {b} stages")
+    ax.set_xscale("log")
+    ax.set_xlabel("number of battery stages I")
+    ax.set_title(f"{doc['case']}: stage-count sweep")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    written.append(_save(fig, out_dir / "battery_mass_vs_stages.png"))
+    plt.close(fig)
+    if doc.get("uncertainty"):
+        mc = doc["uncertainty"]
+        key = "endurance_min" if mc["quantity"] == "endurance_min" else "total_battery_mass_kg"
+        idx = {c: i for i, c in enumerate(doc["stage_counts"])}
+        nominal = {
+            "counts": mc["stage_counts"],
+            "values": [
+                np.nan if doc[key][idx[c]] is None else doc[key][idx[c]] for c in mc["stage_counts"]
+            ],
+        }
+        path = out_dir / "uncertainty_bands.png"
+        written.append(plot_uncertainty(mc, nominal, doc["case"], path))
+    return written
+
+
+def plot_uncertainty(mc: dict, nominal: dict | None, title: str, path) -> object:
+    """Median and 5-95 % band of the Monte Carlo quantity vs stage count, with the probability
+    of meeting the target on a second axis. Written atomically."""
+    plt = _pyplot()
+    counts = np.asarray(mc["stage_counts"])
+
+    def arr(key):
+        return np.array([np.nan if v is None else v for v in mc[key]], float)
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.fill_between(counts, arr("p05"), arr("p95"), color="C0", alpha=0.25, label="5-95 %")
+    ax.plot(counts, arr("p50"), color="C0", lw=1.4, label="median")
+    if nominal is not None:
+        ax.plot(nominal["counts"], nominal["values"], "k--", lw=1, label="nominal")
+    label = (
+        "total battery mass [kg]"
+        if mc["quantity"] == "total_battery_mass_kg"
+        else ("max endurance [min]")
+    )
+    ax.set_ylabel(label)
+    ax.set_xlabel("number of battery stages I")
+    if counts.max() > 20:
+        ax.set_xscale("log")
+    ax.grid(alpha=0.3, which="both")
+    if mc.get("p_meets_target") is not None:
+        ax2 = ax.twinx()
+        ax2.plot(counts, mc["p_meets_target"], color="C3", lw=1.2, label="P(meets target)")
+        ax2.set_ylim(-0.02, 1.02)
+        ax2.set_ylabel("P(meets target)", color="C3")
+        ax2.legend(loc="lower right")
+    ax.legend(loc="upper left")
+    ax.set_title(f"{title}: Monte Carlo, {mc['samples']} samples")
+    out = save_figure(fig, path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return out

@@ -1,0 +1,531 @@
+"""``stagedrone reproduce``: run every paper case and write REPRODUCTION.md (paper vs ours).
+
+Nothing is lost on Ctrl-C. After each case its outputs (``<case>/sweep.json``, ``sweep.csv``,
+figures; each file written atomically) are complete, and only then is the case added to
+``checkpoint.json`` (also written atomically). An interrupted run leaves that checkpoint, the
+finished cases' outputs and a partial REPRODUCTION.md marked INCOMPLETE;
+``stagedrone reproduce --resume`` reads the finished cases back from their ``sweep.json`` and
+runs only the rest. A finished case is rerun when its config changed since (the checkpoint keeps
+each config's SHA-256) or its ``sweep.json`` is missing or unreadable.
+
+Extra report sections (co-design, losses, uncertainty, ...) plug in through
+:data:`EXTRA_SECTIONS`: callables ``fn(docs, out_dir) -> str`` (Markdown) that receive the
+per-case documents (``docs[case_name]`` is the ``sweep.json`` dict) and the output folder. Each
+one's text is cached under ``sections/<name>.md`` and listed in the checkpoint, so a resumed run
+does not redo it. Wiring one in is one line, e.g.
+``EXTRA_SECTIONS.append(codesign.reproduction_section)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import pathlib
+import sys
+from collections.abc import Callable, Sequence
+
+from tqdm import tqdm
+
+from stagedrone_jax._resources import CONFIGS_DIR
+from stagedrone_jax.app.case import run_case, write_sweep_outputs
+from stagedrone_jax.io.config import load_config
+from stagedrone_jax.io.serialize import dumps_json
+from stagedrone_jax.io.writer import atomic_write_text
+
+CONFIG_DIR = CONFIGS_DIR
+CASES = [
+    "paper_7kg",
+    "paper_15kg",
+    "paper_25kg",
+    "m300_payload",
+    "m300_no_payload",
+    "jain2020_verification",
+]
+CHECKPOINT = "checkpoint.json"
+REPORT = "REPRODUCTION.md"
+CHECKPOINT_FORMAT = "stagedrone-reproduce-checkpoint/1"
+
+Section = Callable[[dict, pathlib.Path], str]
+EXTRA_SECTIONS: list[Section] = []
+"""Report sections added by other modules (see the module docstring); run after the paper cases."""
+
+
+def _losses_section(docs, out_dir, *, max_stages=None) -> str:
+    from stagedrone_jax.app.losses_report import losses_report_markdown
+
+    return losses_report_markdown(max_stages=max_stages)
+
+
+def _uncertainty_section(docs, out_dir, *, max_stages=None) -> str:
+    from stagedrone_jax.app.uncertainty_report import uncertainty_report_markdown
+
+    fig_dir = pathlib.Path(out_dir) / "sections"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    return uncertainty_report_markdown(
+        n_samples=32, max_stages=max_stages, figure_dir=fig_dir, figure_link_prefix="sections/"
+    )
+
+
+def _codesign_section(docs, out_dir, *, max_stages=None) -> str:
+    from stagedrone_jax.app.codesign_report import codesign_report_markdown
+
+    overrides = dict(max_stages=16, n_starts=2, n_steps=150, grid_points=4)
+    if max_stages is not None:
+        overrides["max_stages"] = min(16, max_stages)
+    return codesign_report_markdown(out_dir=pathlib.Path(out_dir) / "codesign", **overrides)
+
+
+def _calibration_section(docs, out_dir, *, max_stages=None) -> str:
+    from stagedrone_jax.app.calibration_report import calibration_report_markdown
+
+    return calibration_report_markdown()
+
+
+STANDARD_SECTIONS: dict[str, tuple[Callable, str]] = {
+    "losses": (_losses_section, "realistic losses and hardware (about 40 s)"),
+    "uncertainty": (_uncertainty_section, "Monte Carlo bands and sensitivities (about 3 min)"),
+    "codesign": (_codesign_section, "co-design and free allocation per case (about 5-10 min)"),
+    "calibration": (_calibration_section, "gradient fit to the MN7005 motor table (about 4 min)"),
+}
+DEFAULT_SECTIONS = ("losses",)
+"""Sections a plain ``stagedrone reproduce`` writes; ``--full`` writes all of
+:data:`STANDARD_SECTIONS` (the committed docs/REPRODUCTION.md is a ``--full`` run)."""
+
+
+def standard_sections(names: Sequence[str], max_stages: int | None = None) -> list[Section]:
+    """The named :data:`STANDARD_SECTIONS` as report sections for :func:`reproduce`."""
+    out = []
+    for name in names:
+        fn, _ = STANDARD_SECTIONS[name]
+
+        def section(docs, out_dir, fn=fn):
+            return fn(docs, out_dir, max_stages=max_stages)
+
+        section.section_name = name
+        out.append(section)
+    return out
+
+
+class ReproduceError(ValueError):
+    """A problem with the output folder or its checkpoint (printed without traceback, exit 2)."""
+
+
+def _row(what, paper, ours, goal=""):
+    def fmt(v):
+        if v is None:
+            return "-"
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    gap = ""
+    if isinstance(paper, (int, float)) and isinstance(ours, (int, float)) and paper:
+        gap = f"{(ours - paper) / abs(paper) * 100:+.1f} %"
+    return f"| {what} | {fmt(paper)} | {fmt(ours)} | {gap} | {goal} |"
+
+
+def _at(values, i):
+    """values[i] or None when the sweep is shorter (reduced max_stages)."""
+    return values[i] if 0 <= i < len(values) else None
+
+
+TABLE_HEAD = ["| quantity | paper | ours | gap | goal |", "|---|---|---|---|---|"]
+
+
+# --------------------------------------------------------------------------------------------
+# Report sections, one per paper case (each needs the cases it names)
+# --------------------------------------------------------------------------------------------
+
+
+def _section_7kg(docs) -> list[str]:
+    d = docs["paper_7kg"]
+    counts = d["stage_counts"]
+    mass = d["total_battery_mass_kg"]
+    feas = d["feasible"]
+    reasons = d["infeasible_reason"]
+    largest_feasible = max((c for c, f in zip(counts, feas, strict=True) if f), default=None)
+    best_mass = d["best"]["total_battery_mass_kg"]
+    best_stages = d["best"]["stages"]
+    md = [
+        "## 7 kg quadrotor (sec. 3.1), target 150 min",
+        "",
+        *TABLE_HEAD,
+        _row(
+            "single-battery endurance [min]",
+            66.0,
+            d["single_battery"]["endurance_min"],
+            "within 10 % (calibrated: motor efficiency)",
+        ),
+        _row("optimum stage count", 13, best_stages, "within 3 stages"),
+        _row("total battery mass at optimum [kg]", 5.11, best_mass, "within 3 %"),
+        _row("improvement vs single battery [%]", 127.3, d["improvement_pct"], ""),
+        _row(
+            "mean pack mass at optimum [kg]",
+            0.39,
+            best_mass / best_stages if best_mass is not None and best_stages else None,
+            "",
+        ),
+        _row("total mass at I = 100 [kg]", None, _at(mass, 99), "paper: meets target"),
+        _row("total mass at I = 500 [kg]", None, _at(mass, 499), "paper: fails"),
+        _row("largest feasible I", 100, largest_feasible, ""),
+        "",
+    ]
+    if len(counts) >= 500:
+        md += [
+            f"I = 100: {reasons[99] or 'feasible'}; I = 500: {reasons[499] or 'feasible'}.",
+            "",
+            "Why I = 100 cannot meet the target with the paper's own W6 fit: its intercept is",
+            "0.033 kg per pack, so 100 packs carry 3.3 kg of capacity-independent mass before any",
+            "energy is stored, out of a 5.25 kg budget; the energy for 150 min needs more than the",
+            "remaining 1.95 kg. The paper's statement that 100 stages meet the target is therefore",
+            "inconsistent with its equations as printed; we report what the equations give.",
+            "",
+        ]
+    else:
+        md += [f"(Reduced sweep: I = 1..{len(counts)} only.)", ""]
+    return md
+
+
+def _near_best(doc, rel: float) -> str:
+    """'a..b': the stage counts whose value is within ``rel`` of the best (flatness)."""
+    best = doc["best"]
+    key = "total_battery_mass_kg" if doc["mode"] == "target" else "endurance_min"
+    ref = best.get(key) if best else None
+    if ref is None:
+        return "-"
+    near = [
+        c
+        for c, v, f in zip(doc["stage_counts"], doc[key], doc["feasible"], strict=True)
+        if f and v is not None and abs(v - ref) <= rel * abs(ref)
+    ]
+    return f"{min(near)}..{max(near)}" if near else "-"
+
+
+def _section_heavy(name, paper_mass, paper_stages, gain):
+    def section(docs) -> list[str]:
+        d = docs[name]
+        return [
+            f"## {name.split('_')[1]} quadrotor (sec. 3.2)",
+            "",
+            "E_target is not stated in the paper; it is derived as (1 + reported gain) x our",
+            f"single-battery endurance = {d['target_endurance_min']} min.",
+            "",
+            *TABLE_HEAD,
+            _row("optimum stage count", paper_stages, d["best"]["stages"], "within 4 stages"),
+            _row(
+                "total battery mass at optimum [kg]",
+                paper_mass,
+                d["best"]["total_battery_mass_kg"],
+                "reported",
+            ),
+            _row("improvement [%]", gain, d["improvement_pct"], "by construction of E_target"),
+            _row(
+                "single-battery endurance [min]",
+                None,
+                d["single_battery"]["endurance_min"],
+                "not reported",
+            ),
+            _row(
+                "total mass at the paper's stage count [kg]",
+                paper_mass,
+                _at(d["total_battery_mass_kg"], paper_stages - 1),
+                "",
+            ),
+            _row("stage counts within 0.5 % of our optimum", None, _near_best(d, 0.005), ""),
+            "",
+            "The optimum is very flat: every stage count in the range above needs less than",
+            "0.5 % more battery than the best one, so the optimum's location is ill-conditioned.",
+            "Our smaller total mass means a lower required power at this weight. The likely cause",
+            "cannot be checked, because the paper's MN7005 tables are unpublished: we reuse the",
+            "7 kg motor calibration (efficiency 0.877), while a real motor is less efficient",
+            "near the top of its thrust range, where these heavier vehicles hover.",
+            "",
+        ]
+
+    return section
+
+
+def _section_m300(docs) -> list[str]:
+    dp, dn = docs["m300_payload"], docs["m300_no_payload"]
+    md = [
+        "## DJI M300 RTK (sec. 3.3), 2.7 kg of batteries, max-endurance mode",
+        "",
+        *TABLE_HEAD,
+        _row(
+            "payload: single-battery endurance [min]",
+            28.8,
+            dp["single_battery"]["endurance_min"],
+            "calibrated: motor efficiency",
+        ),
+        _row("payload: best stage count", 2, dp["best"]["stages"], ""),
+        _row("payload: best endurance [min]", 32.4, dp["best"]["endurance_min"], ""),
+        _row("payload: improvement [%]", 12.5, dp["improvement_pct"], ""),
+        _row(
+            "no payload: single-battery endurance [min]",
+            48.0,
+            dn["single_battery"]["endurance_min"],
+            "prediction (same motor calibration)",
+        ),
+        _row("no payload: best stage count", 3, dn["best"]["stages"], ""),
+        _row("no payload: best endurance [min]", 56.0, dn["best"]["endurance_min"], ""),
+        _row("no payload: improvement [%]", 16.7, dn["improvement_pct"], ""),
+        _row(
+            "payload: endurance at 2 stages [min]",
+            32.4,
+            _at(dp["endurance_min"], 1),
+            "paper's optimum",
+        ),
+        _row(
+            "no payload: endurance at 3 stages [min]",
+            56.0,
+            _at(dn["endurance_min"], 2),
+            "paper's optimum",
+        ),
+        _row("payload: stage counts within 2 % of our best", None, _near_best(dp, 0.02), ""),
+        _row("no payload: stage counts within 2 % of our best", None, _near_best(dn, 0.02), ""),
+        "",
+        "Our optima have more stages than the paper's, and the endurance curves are flat near",
+        "them. The stage count trades the fixed mass each pack carries against the weight",
+        "dropped. In the W6 fit that fixed mass is its intercept, 0.033 kg per pack.",
+        "`scripts/pack_overhead_for_paper_optimum.py` adds a per-pack hardware mass",
+        "(`[losses] release_mass_kg`) and finds the smallest one that moves our optimum to the",
+        "paper's count: 0.10 kg with the payload and 0.06 kg without. The paper's M300 packs",
+        "(TB60 class, with casing and BMS) plausibly carry that much; the paper does not state",
+        "its M300 pack model.",
+        "",
+        "Benefit with payload smaller than without: "
+        + ("yes" if (dp["improvement_pct"] or 0) < (dn["improvement_pct"] or 0) else "NO")
+        + ".",
+        "",
+    ]
+    return md
+
+
+def _section_jain(docs) -> list[str]:
+    dj = docs["jain2020_verification"]
+    st = dj["best_stages_detail"]
+
+    def pack(i, key):
+        return st[i][key] if i < len(st) else None
+
+    return [
+        "## Verification vs Jain et al. 2020 (sec. 2.3)",
+        "",
+        *TABLE_HEAD,
+        _row("hover power at 0.98 kg [W]", 159.0, pack(0, "power_W"), "calibrated"),
+        _row("pack 1 mass [kg]", 0.187, pack(0, "pack_mass_kg"), "within 5 %"),
+        _row("pack 2 mass [kg]", 0.201, pack(1, "pack_mass_kg"), "within 5 %"),
+        _row("pack 1 capacity [mAh]", 2200.0, pack(0, "capacity_mAh"), ""),
+        _row("pack 2 capacity [mAh]", 2400.0, pack(1, "capacity_mAh"), ""),
+        _row("total, paper's model [kg]", 0.388, dj["total_battery_mass_kg"][0], ""),
+        _row(
+            "total vs Jain 2020 experiment (2 x 0.19) [kg]",
+            0.38,
+            dj["total_battery_mass_kg"][0],
+            "within 3 %",
+        ),
+        "",
+        "Our packs come straight from the paper's W3 fit at the capacity eq. 2 gives; the paper's",
+        "0.187 kg for 2.2 Ah is lighter than its own W3 at 2.2 Ah (0.194 kg), so part of the gap",
+        "is in the paper's arithmetic.",
+        "",
+    ]
+
+
+CASE_SECTIONS: list[tuple[tuple[str, ...], Callable[[dict], list[str]]]] = [
+    (("paper_7kg",), _section_7kg),
+    (("paper_15kg",), _section_heavy("paper_15kg", 11.11, 20, 122.0)),
+    (("paper_25kg",), _section_heavy("paper_25kg", 18.65, 27, 127.0)),
+    (("m300_payload", "m300_no_payload"), _section_m300),
+    (("jain2020_verification",), _section_jain),
+]
+
+KNOWN_DIFFERENCES = [
+    "## Known model differences",
+    "",
+    "- Airfoil data: the paper's RANS NACA 0012 polars are unpublished; we use a NeuralFoil",
+    "  NACA 0012 table (docs/polars.md).",
+    "- Motor: the paper's thrust-dependent efficiency tables are unpublished; a constant",
+    "  efficiency is calibrated once per vehicle (values in the configs).",
+    "- Pitch, blade count and root cut-out are not given; one rule (best hover FM at take-off)",
+    "  is applied to every case.",
+    "",
+]
+
+
+def report_markdown(docs: dict, *, missing: Sequence[str] = (), extra: Sequence[str] = ()) -> str:
+    """REPRODUCTION.md from the per-case documents; sections whose cases are absent are skipped
+    and, when ``missing`` is non-empty, the report is marked INCOMPLETE."""
+    md = [
+        "# Reproduction of Kim & Son (2025), Drones 9(9) 616",
+        "",
+        "Generated by `stagedrone reproduce`. Each case's inputs, assumptions and the one",
+        "calibration it uses are in `configs/<case>.toml` (written by",
+        "`scripts/calibrate_cases.py`). Per-case outputs (sweep.json, sweep.csv, figures) are in",
+        "the sub-folders. Gap = (ours - paper) / paper.",
+        "",
+    ]
+    if missing:
+        md += [
+            f"**INCOMPLETE**: the run was interrupted; not yet run: {', '.join(missing)}.",
+            "Continue with `stagedrone reproduce --resume` (same `--out`).",
+            "",
+        ]
+    for needs, section in CASE_SECTIONS:
+        if all(n in docs for n in needs):
+            md += section(docs)
+    md += KNOWN_DIFFERENCES
+    for text in extra:
+        md += [text.rstrip("\n"), ""]
+    return "\n".join(md) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoint
+# --------------------------------------------------------------------------------------------
+
+
+def _config_digest(name: str) -> str:
+    return hashlib.sha256((CONFIG_DIR / f"{name}.toml").read_bytes()).hexdigest()
+
+
+def _section_name(fn: Section) -> str:
+    return str(getattr(fn, "section_name", getattr(fn, "__name__", "section")))
+
+
+def read_checkpoint(out_dir) -> dict | None:
+    """The checkpoint in ``out_dir`` (None when there is none).
+
+    Raises:
+        ReproduceError: the file exists but is not a checkpoint.
+    """
+    path = pathlib.Path(out_dir) / CHECKPOINT
+    if not path.exists():
+        return None
+    try:
+        ck = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ReproduceError(f"{path}: not a readable checkpoint ({exc})") from None
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise ReproduceError(f"{path}: not a reproduce checkpoint (format {CHECKPOINT_FORMAT!r})")
+    return ck
+
+
+def _load_doc(out_dir: pathlib.Path, name: str) -> dict | None:
+    try:
+        return json.loads((out_dir / name / "sweep.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def reproduce(
+    out_dir,
+    progress: bool = True,
+    *,
+    cases: Sequence[str] | None = None,
+    resume: bool = False,
+    max_stages: int | None = None,
+    extra_sections: Sequence[Section] | None = None,
+) -> pathlib.Path:
+    """Run the paper cases into ``out_dir`` and write REPRODUCTION.md; returns its path.
+
+    Args:
+        out_dir: output folder (created). The caller checks it may be written (``--force``).
+        progress: show a progress bar.
+        cases: subset of :data:`CASES` (default all), in this order.
+        resume: continue from ``out_dir/checkpoint.json``: finished cases are read back.
+        max_stages: cap every case's ``mission.max_stages`` (quick runs; the default is the
+            configs' own values). Part of the checkpoint: a resume must use the same value.
+        extra_sections: report sections after the paper cases (default :data:`EXTRA_SECTIONS`).
+    Raises:
+        ReproduceError: ``resume`` without a usable checkpoint, or a checkpoint made with other
+            settings; an unknown case name.
+        KeyboardInterrupt: re-raised after the checkpoint and a partial report are written.
+    """
+    out_dir = pathlib.Path(out_dir)
+    cases = list(CASES if cases is None else cases)
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        raise ReproduceError(f"unknown case(s) {unknown}; known: {', '.join(CASES)}")
+    sections = list(EXTRA_SECTIONS if extra_sections is None else extra_sections)
+    settings = {"max_stages": max_stages, "sections": [_section_name(f) for f in sections]}
+    digests = {name: _config_digest(name) for name in cases}
+    docs: dict[str, dict] = {}
+    done_sections: dict[str, str] = {}
+    if resume:
+        ck = read_checkpoint(out_dir)
+        if ck is None:
+            raise ReproduceError(
+                f"{out_dir / CHECKPOINT}: no checkpoint to resume from; run without --resume"
+            )
+        if ck.get("settings") != settings:
+            raise ReproduceError(
+                f"{out_dir / CHECKPOINT}: made with settings {ck.get('settings')}, this run has "
+                f"{settings}; resume with the same options or start again with --force"
+            )
+        old = ck.get("config_sha256", {})
+        for name in ck.get("completed", []):
+            if name in digests and old.get(name) == digests[name]:
+                doc = _load_doc(out_dir, name)
+                if doc is not None:
+                    docs[name] = doc
+        for name in ck.get("completed_sections", []):
+            try:
+                done_sections[name] = (out_dir / "sections" / f"{name}.md").read_text("utf-8")
+            except OSError:
+                pass
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    def save_checkpoint(complete: bool) -> None:
+        ck = {
+            "format": CHECKPOINT_FORMAT,
+            "cases": cases,
+            "completed": [c for c in cases if c in docs],
+            "completed_sections": [n for n in done_sections],
+            "config_sha256": digests,
+            "settings": settings,
+            "complete": complete,
+        }
+        atomic_write_text(out_dir / CHECKPOINT, dumps_json(ck))
+
+    todo = [c for c in cases if c not in docs]
+    save_checkpoint(False)
+    try:
+        for name in tqdm(todo, desc="paper cases", disable=not progress, unit="case"):
+            cfg = load_config(CONFIG_DIR / f"{name}.toml")
+            if max_stages is not None and max_stages < cfg.mission.max_stages:
+                mission = dataclasses.replace(
+                    cfg.mission,
+                    max_stages=max_stages,
+                    plot_stages=tuple(s for s in cfg.mission.plot_stages if s <= max_stages)
+                    or (1,),
+                )
+                cfg = dataclasses.replace(cfg, mission=mission)
+            doc = run_case(cfg)
+            write_sweep_outputs(doc, out_dir / name)
+            docs[name] = doc  # only now is the case complete on disk
+            save_checkpoint(False)
+        for fn in sections:
+            name = _section_name(fn)
+            if name in done_sections:
+                continue
+            if progress:
+                print(f"report section: {name} ...", file=sys.stderr, flush=True)
+            text = fn(docs, out_dir)
+            atomic_write_text(out_dir / "sections" / f"{name}.md", text)
+            done_sections[name] = text
+            save_checkpoint(False)
+    except KeyboardInterrupt:
+        missing = [c for c in cases if c not in docs]
+        atomic_write_text(
+            out_dir / REPORT,
+            report_markdown(docs, missing=missing or ["report sections"]),
+        )
+        save_checkpoint(False)
+        raise
+    extra = [done_sections[_section_name(fn)] for fn in sections]
+    path = out_dir / REPORT
+    atomic_write_text(path, report_markdown(docs, extra=extra))
+    save_checkpoint(True)
+    return path

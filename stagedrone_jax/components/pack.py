@@ -1,0 +1,233 @@
+"""Battery pack mass vs capacity: the paper's quadratic fits (physics only).
+
+Kim & Son (Drones 2025, 9(9), 616, section 2.2, Figures 4-6) model the mass of a commercial
+lithium-polymer pack as a quadratic in its capacity, one fit per cell count (3S, 4S, 6S), because
+the non-energy parts of a pack (wiring, balance board, casing) do not shrink with capacity:
+
+    W6 = 7e-10 x^2 + 1.4e-4 x + 0.033      (R^2 0.996, residual std 0.056 kg)
+    W4 = 1.8e-9 x^2 + 10e-5 x + 0.012      (R^2 0.97,  residual std 0.038 kg)
+    W3 = 1.5e-9 x^2 + 8e-5 x + 0.011       (R^2 0.96,  residual std 0.034 kg)
+
+with x the capacity in mAh and W in kg, fitted on 249 packs from online marketplaces (the catalogue
+itself is not published). The comparison model of Jain et al. (2020), the earlier two-pack
+experiment, is a constant specific energy of 130 Wh/kg (:func:`energy_density_pack_model`).
+
+:func:`stagedrone_jax.io.pack_files.fit_catalogue` refits the same model on any catalogue
+(:mod:`stagedrone_jax.analyses.pack_fit`); the package ships the 187-pack SizingLab/droneapp
+catalogue (``data/batteries/SOURCE.md``).
+
+Paper vs this catalogue (measured; asserted in tests/test_battery.py): averaged over the catalogue
+packs of each cell count, the paper's fit predicts packs heavier than their catalogue mass by
+
+    3S: +18.5 % (33 packs)    4S: +17.1 % (31 packs)    6S: +11.3 % (34 packs)
+
+(mean of predicted/catalogue mass - 1; the median ratios are 1.168 / 1.144 / 1.080). On these packs
+the paper's fits reach R^2 of only 0.73 / 0.29 / 0.80, and the catalogue's own quadratic fits are
+slightly *concave* (a < 0: 3S -6.7e-10, 4S -4.1e-10, 6S -3.7e-10 kg/mAh^2) where the paper's are
+convex, so the gap grows with capacity (4S: paper/catalogue fit 1.08 at 2000 mAh, 1.40 at
+10000 mAh). Note also that the published W4 predicts 0.927 kg for a 4S 8000 mAh pack, while the
+paper says the 130 Wh/kg model (0.911 kg at 14.8 V) *over*estimates that pack by 56.49 %
+(i.e. ~0.58 kg): the published 4S coefficients (notably ``10e-5``) are inconsistent with that
+statement, and we use them as printed.
+
+All mass functions are pure JAX and differentiable; :meth:`PackMassModel.capacity_mAh` is the
+exact inverse of :meth:`PackMassModel.mass_kg` (stable quadratic root), used by the sizing
+recursion C_i -> W_battery,i and its inverse.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jax import Array
+
+from stagedrone_jax.numerics.units import as_float as _f
+
+__all__ = [
+    "CELL_VOLTAGE_V",
+    "PAPER_CELLS",
+    "PAPER_SOURCE",
+    "AbstractPackModel",
+    "PackMassModel",
+    "energy_density_pack_model",
+    "paper_pack_model",
+    "paper_source",
+]
+
+#: Nominal LiPo cell voltage [V] (the usual 3.7 V/cell rating; the paper's V in eqs 1-2 is the
+#: nominal pack voltage, cells * 3.7 V). Also used to infer the cell count from a pack voltage.
+CELL_VOLTAGE_V = 3.7
+
+PAPER_SOURCE = (
+    "Kim & Son, Drones 2025, 9(9), 616, sec. 2.2: quadratic fit on 249 commercial LiPo packs"
+)
+
+#: The paper's coefficients (a [kg/mAh^2], b [kg/mAh], c [kg], R^2, residual std [kg]).
+_PAPER_FITS = {
+    3: (1.5e-9, 8e-5, 0.011, 0.96, 0.034),
+    4: (1.8e-9, 10e-5, 0.012, 0.97, 0.038),
+    6: (7e-10, 1.4e-4, 0.033, 0.996, 0.056),
+}
+#: The paper does not give the capacity range of its catalogue. ASSUMPTION: the range of the
+#: droneapp catalogue for the same cell count (3S 450-8000, 4S 870-22000, 6S 1800-30000 mAh).
+_PAPER_RANGES_mAh = {3: (450.0, 8000.0), 4: (870.0, 22000.0), 6: (1800.0, 30000.0)}
+
+#: The cell counts the paper fits.
+PAPER_CELLS = tuple(sorted(_PAPER_FITS))
+
+
+def _quad_mass(a, b, c, capacity_mAh) -> Array:
+    C = _f(capacity_mAh)
+    return (a * C + b) * C + c
+
+
+def _quad_inverse(a, b, c, mass_kg) -> Array:
+    """Stable root of a C^2 + b C = m - c (see PackMassModel.capacity_mAh)."""
+    d = _f(mass_kg) - c
+    pos = d > 0
+    d_pos = jnp.where(pos, d, 0.0)
+    disc = b * b + 4.0 * a * d_pos
+    real = disc > 0
+    sq = jnp.sqrt(jnp.where(real, disc, 1.0))
+    den = b + sq
+    ok = pos & real & (den > 0)
+    root = 2.0 * d_pos / jnp.where(ok, den, 1.0)
+    a_safe = jnp.where(a < 0, a, -1.0)
+    vertex = jnp.where(a < 0, -b / (2.0 * a_safe), 0.0)
+    return jnp.where(ok, root, jnp.where(pos, vertex, 0.0))
+
+
+class AbstractPackModel(eqx.Module):
+    """Pack mass as a function of capacity, and its inverse (final subclasses implement both).
+
+    Subclasses carry ``cells`` and ``cell_voltage_V``: the nominal pack voltage that turns energy
+    into
+    capacity (paper eq. 2)."""
+
+    @abc.abstractmethod
+    def mass_kg(self, capacity_mAh) -> Array:
+        """Pack mass [kg] at capacity ``capacity_mAh`` [mAh] (broadcasts)."""
+
+    @abc.abstractmethod
+    def capacity_mAh(self, mass_kg) -> Array:
+        """Capacity [mAh] of a pack of mass ``mass_kg`` [kg] (the inverse of :meth:`mass_kg`)."""
+
+    @property
+    def nominal_voltage_V(self) -> Array:
+        """Nominal pack voltage [V] = cells * cell_voltage_V."""
+        return self.cells * self.cell_voltage_V
+
+    def energy_Wh(self, capacity_mAh) -> Array:
+        """Nominal stored energy [Wh] of a pack of ``capacity_mAh`` [mAh]."""
+        return _f(capacity_mAh) * 1e-3 * self.nominal_voltage_V
+
+    def specific_energy_Wh_per_kg(self, capacity_mAh) -> Array:
+        """Pack-level specific energy [Wh/kg] at ``capacity_mAh`` [mAh]."""
+        return self.energy_Wh(capacity_mAh) / self.mass_kg(capacity_mAh)
+
+
+class PackMassModel(AbstractPackModel):
+    """Pack mass as a quadratic in capacity: ``mass_kg = a*C^2 + b*C + c`` with C in mAh.
+
+    Attributes:
+        a_kg_per_mAh2: quadratic coefficient a [kg/mAh^2].
+        b_kg_per_mAh: linear coefficient b [kg/mAh] (> 0 for any sane fit).
+        c_kg: intercept c [kg]: the capacity-independent mass (wiring, board, case).
+        cell_voltage_V: nominal cell voltage [V] (3.7 V for LiPo).
+        capacity_range_mAh: (2,) catalogue capacity range [mAh] the fit is valid on.
+        residual_std_kg: residual standard deviation of the fit [kg].
+        r2: coefficient of determination of the fit on its catalogue.
+        cells: cells in series (a float array, so that it can be batched like every other
+            number; where a fit came from is kept beside the model, not in it).
+
+    The polynomial is evaluated as is outside ``capacity_range_mAh`` (no clamping); check the range
+    in the caller if extrapolation matters.
+    """
+
+    a_kg_per_mAh2: Array = eqx.field(converter=_f)
+    b_kg_per_mAh: Array = eqx.field(converter=_f)
+    c_kg: Array = eqx.field(converter=_f)
+    cell_voltage_V: Array = eqx.field(converter=_f)
+    capacity_range_mAh: Array = eqx.field(converter=_f)
+    residual_std_kg: Array = eqx.field(converter=_f)
+    r2: Array = eqx.field(converter=_f)
+    cells: Array = eqx.field(converter=_f, default=6)
+
+    def mass_kg(self, capacity_mAh) -> Array:
+        """Pack mass [kg] at capacity ``capacity_mAh`` [mAh] (broadcasts)."""
+        return _quad_mass(self.a_kg_per_mAh2, self.b_kg_per_mAh, self.c_kg, capacity_mAh)
+
+    def capacity_mAh(self, mass_kg) -> Array:
+        """Capacity [mAh] of a pack of mass ``mass_kg`` [kg]: the exact inverse of :meth:`mass_kg`.
+
+        Solves ``a C^2 + b C - d = 0`` with ``d = mass - c`` through the cancellation-free root
+        ``C = 2 d / (b + sqrt(b^2 + 4 a d))`` (exact also for ``a = 0``). Returns 0 for
+        ``mass <= c`` with zero (finite) gradient. For a fit with ``a < 0`` and a mass beyond the
+        parabola's maximum, returns the capacity at the maximum, ``-b / (2 a)``.
+        """
+        return _quad_inverse(self.a_kg_per_mAh2, self.b_kg_per_mAh, self.c_kg, mass_kg)
+
+
+def paper_pack_model(cells: int) -> PackMassModel:
+    """The paper's fitted pack mass model W3, W4 or W6 (Kim & Son 2025, sec. 2.2).
+
+    Args:
+        cells: 3, 4 or 6 (the cell counts the paper fits).
+    Raises:
+        ValueError: for any other cell count.
+    The capacity range is an assumption (the paper does not give it): the droneapp catalogue's range
+    for the same cell count.
+    """
+    if cells not in _PAPER_FITS:
+        raise ValueError(
+            f"the paper gives pack mass fits for cells in {sorted(_PAPER_FITS)} only, got {cells!r}"
+        )
+    a, b, c, r2, std = _PAPER_FITS[cells]
+    return PackMassModel(
+        a_kg_per_mAh2=a,
+        b_kg_per_mAh=b,
+        c_kg=c,
+        cell_voltage_V=CELL_VOLTAGE_V,
+        capacity_range_mAh=_PAPER_RANGES_mAh[cells],
+        residual_std_kg=std,
+        r2=r2,
+        cells=cells,
+    )
+
+
+def energy_density_pack_model(
+    wh_per_kg: float = 130.0, *, cells: int, cell_voltage_V: float = CELL_VOLTAGE_V
+) -> PackMassModel:
+    """Constant specific energy model of Jain et al. (2020): ``mass = C/1000 * V / wh_per_kg``.
+
+    The comparison model of Kim & Son (2025, Figure 6; 130 Wh/kg): linear, no intercept, so
+    ``a = 0``, ``b = cells * cell_voltage_V / (1000 * wh_per_kg)`` [kg/mAh], ``c = 0``. R^2 and
+    residual std are unknown (NaN); the capacity range is unbounded.
+    """
+    b = cells * cell_voltage_V / (1000.0 * wh_per_kg)
+    return PackMassModel(
+        a_kg_per_mAh2=0.0,
+        b_kg_per_mAh=b,
+        c_kg=0.0,
+        cell_voltage_V=cell_voltage_V,
+        capacity_range_mAh=(0.0, math.inf),
+        residual_std_kg=math.nan,
+        r2=math.nan,
+        cells=cells,
+    )
+
+
+def paper_source(cells: int) -> str:
+    """Where :func:`paper_pack_model` ``(cells)`` comes from (for files and reports)."""
+    return f"{PAPER_SOURCE}, W{cells}"
+
+
+def energy_density_source(wh_per_kg: float) -> str:
+    """Where :func:`energy_density_pack_model` comes from (for files and reports)."""
+    return (
+        f"constant specific energy {wh_per_kg:g} Wh/kg (Jain et al. 2020, as compared in "
+        "Kim & Son 2025, Figure 6)"
+    )

@@ -1,0 +1,284 @@
+"""The one place where configuration meets physics: :class:`Config` -> model Modules."""
+
+from __future__ import annotations
+
+import pathlib
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from stagedrone_jax.aero.bemt import BemtOptions
+from stagedrone_jax.analyses.calibration import (
+    MN7005_KV_RPM_PER_V,
+    PARAMETERS,
+    PROP_24IN_RADIUS_M,
+    CalibrationModel,
+)
+from stagedrone_jax.analyses.codesign import CodesignProblem, make_problem
+from stagedrone_jax.components import motor as motor_mod
+from stagedrone_jax.components import pack as battery_mod
+from stagedrone_jax.components.atmosphere import Atmosphere
+from stagedrone_jax.components.losses import Losses
+from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.rotor import Rotor, parametric_rotor
+from stagedrone_jax.io import motor_tables, pack_files
+from stagedrone_jax.io.config import Config, ConfigError
+from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
+from stagedrone_jax.io.polar_files import load_polar
+from stagedrone_jax.system.design import BladeShape, PropDesign
+from stagedrone_jax.system.models import Models
+from stagedrone_jax.system.vehicle import Vehicle
+
+BUILTIN_MOTOR_TABLES = {
+    "tmotor_mn7005_kv230_p24x7.2_6s": motor_tables.mn7005_power_table,
+}
+
+
+def _err(cfg: Config, key: str, message: str) -> ConfigError:
+    return ConfigError(str(cfg.source_path or "<config>"), key, message)
+
+
+def build_rotor(cfg: Config) -> Rotor:
+    r = cfg.rotor
+    if r.geometry_file:
+        return rotor_from_uiuc_file(
+            r.geometry_file, radius_m=r.radius_m, n_blades=r.n_blades, n_stations=r.n_stations
+        )
+    return parametric_rotor(
+        r.radius_m,
+        r.solidity,
+        r.twist_deg,
+        r.pitch_075_deg,
+        root_pitch_deg=r.root_pitch_deg,
+        n_blades=r.n_blades,
+        root_cutout=r.root_cutout,
+        taper_ratio=r.taper_ratio,
+        n_stations=r.n_stations,
+    )
+
+
+def build_polar(cfg: Config) -> Polar:
+    try:
+        polar = load_polar(cfg.rotor.airfoil)
+    except ValueError as exc:  # includes PolarFileError
+        raise _err(cfg, "rotor.airfoil", f"rotor.airfoil = {cfg.rotor.airfoil!r}: {exc}") from None
+    if cfg.rotor.cd_offset:
+        polar = polar.with_cd_offset(cfg.rotor.cd_offset)
+    return polar
+
+
+def build_motor(cfg: Config) -> motor_mod.Motor:
+    m = cfg.motor
+    limits = {
+        k: v
+        for k, v in (
+            ("max_current_A", m.max_current_A),
+            ("max_power_W", m.max_power_W),
+            ("max_thrust_N", m.max_thrust_N),
+        )
+        if v is not None
+    }
+    scale = m.efficiency_scale
+    if m.model == "constant":
+        return motor_mod.EfficiencyTable.constant(min(m.efficiency * scale, 1.0), **limits)
+    if m.model == "circuit":
+        return motor_mod.CircuitMotor(
+            kv_rpm_per_V=m.kv_rpm_per_V,
+            resistance_ohm=m.resistance_ohm,
+            no_load_current_A=m.no_load_current_A,
+            **limits,
+        )
+    try:
+        if m.model == "power_table":
+            if m.table_file in BUILTIN_MOTOR_TABLES:
+                table = BUILTIN_MOTOR_TABLES[m.table_file](**limits)
+            else:
+                table = motor_tables.load_power_table(m.table_file, **limits)
+            if scale != 1.0:
+                table = motor_mod.PowerTable(
+                    thrust_N=table.thrust_N,
+                    power_W=table.power_W / scale,
+                    max_current_A=table.max_current_A,
+                    max_power_W=table.max_power_W,
+                    max_thrust_N=table.max_thrust_N,
+                )
+            return table
+        if not pathlib.Path(m.table_file).is_file():
+            raise ValueError(f"no such file; builtin tables: {', '.join(BUILTIN_MOTOR_TABLES)}")
+        table = motor_tables.load_efficiency_table(m.table_file, **limits)
+        return motor_mod.EfficiencyTable(
+            thrust_N=table.thrust_N,
+            efficiency=jnp.minimum(table.efficiency * scale, 1.0),
+            max_current_A=table.max_current_A,
+            max_power_W=table.max_power_W,
+            max_thrust_N=table.max_thrust_N,
+        )
+    except (ValueError, OSError) as exc:
+        raise _err(cfg, "motor.table_file", f"motor.table_file = {m.table_file!r}: {exc}") from None
+
+
+def build_pack(cfg: Config) -> battery_mod.PackMassModel:
+    b = cfg.battery
+    if b.model == "paper":
+        pack = battery_mod.paper_pack_model(b.cells)
+    elif b.model == "energy_density":
+        pack = battery_mod.energy_density_pack_model(b.energy_density_Wh_kg, cells=b.cells)
+    else:
+        try:
+            models = pack_files.load_models(b.model)
+        except (ValueError, OSError) as exc:
+            raise _err(cfg, "battery.model", f"battery.model = {b.model!r}: {exc}") from None
+        if b.cells not in models:
+            raise _err(
+                cfg,
+                "battery.cells",
+                f"battery.cells = {b.cells}: the fitted file {b.model} has models for "
+                f"{sorted(models)} cells only",
+            )
+        pack = models[b.cells]
+    return eqx.tree_at(lambda p: p.cell_voltage_V, pack, jnp.asarray(b.cell_voltage_V, float))
+
+
+def build_losses(cfg: Config) -> Losses:
+    """The ``[losses]`` section as a :class:`~stagedrone_jax.components.losses.Losses` (all off by
+    default)."""
+    lo = getattr(cfg, "losses", None)
+    if lo is None:
+        return Losses.off()
+    try:
+        return Losses.from_values(
+            esc_efficiency=lo.esc_efficiency,
+            esc_load_fraction=lo.esc_load_fraction,
+            esc_efficiency_table=lo.esc_efficiency_table,
+            esc_rated_current_A=lo.esc_rated_current_A,
+            cell_resistance_mOhm=lo.cell_resistance_mOhm,
+            cell_specific_resistance_mOhm_Ah=lo.cell_specific_resistance_mOhm_Ah,
+            max_c_rate=lo.max_c_rate,
+            usable_fraction=lo.usable_fraction,
+            reserve_min=lo.reserve_min,
+            reserve_fraction=lo.reserve_fraction,
+            release_mass_kg=lo.release_mass_kg,
+            parachute_mass_kg=lo.parachute_mass_kg,
+            rack_mass_kg=lo.rack_mass_kg,
+            hotel_power_W=lo.hotel_power_W,
+        )
+    except ValueError as exc:
+        raise _err(cfg, "losses.esc_efficiency_table", f"[losses]: {exc}") from None
+
+
+def build_models(cfg: Config) -> Models:
+    """Turn a validated config into the model PyTrees."""
+    v = cfg.vehicle
+    a = cfg.atmosphere
+    return Models(
+        rotor=build_rotor(cfg),
+        polar=build_polar(cfg),
+        atmosphere=Atmosphere(
+            jnp.asarray(a.density_kg_m3, float),
+            jnp.asarray(a.viscosity_Pa_s, float),
+            jnp.asarray(a.speed_of_sound_m_s, float),
+        ),
+        options=BemtOptions(
+            tip_loss=cfg.rotor.tip_loss, hub_loss=cfg.rotor.hub_loss, swirl=cfg.rotor.swirl
+        ),
+        vehicle=Vehicle(
+            takeoff_mass_kg=jnp.asarray(v.takeoff_mass_kg, float),
+            battery_budget_kg=jnp.asarray(v.battery_budget, float),
+            n_rotors=jnp.asarray(float(v.n_rotors)),
+        ),
+        motor=build_motor(cfg),
+        pack=build_pack(cfg),
+        losses=build_losses(cfg),
+    )
+
+
+def design_from_config(cfg: Config) -> tuple[PropDesign, BladeShape]:
+    """The parametric rotor of a config as (design, shape). Root pitch is converted to 0.75 R."""
+    r = cfg.rotor
+    if r.geometry_file:
+        raise ValueError(
+            "design variables apply to parametric rotors only (rotor.geometry_file is set)"
+        )
+    pitch = r.pitch_075_deg
+    if pitch is None:
+        pitch = r.root_pitch_deg - r.twist_deg * (0.75 - r.root_cutout) / (1.0 - r.root_cutout)
+    design = PropDesign(
+        radius_m=jnp.asarray(r.radius_m, float),
+        solidity=jnp.asarray(r.solidity, float),
+        twist_deg=jnp.asarray(r.twist_deg, float),
+        pitch_075_deg=jnp.asarray(pitch, float),
+    )
+    shape = BladeShape(
+        n_blades=jnp.asarray(float(r.n_blades)),
+        root_cutout=jnp.asarray(r.root_cutout, float),
+        taper_ratio=jnp.asarray(r.taper_ratio, float),
+        n_stations=r.n_stations,
+    )
+    return design, shape
+
+
+def build_spreads(cfg) -> dict:
+    """The spreads of a config's ``[uncertainty]`` section."""
+    u = cfg.uncertainty
+    return {
+        "motor_efficiency_rel_std": u.motor_efficiency_rel_std,
+        "battery_residual_std_kg": u.battery_residual_std_kg,
+        "battery_residual_correlation": u.battery_residual_correlation,
+        "cd_rel_std": u.cd_rel_std,
+    }
+
+
+def problem_from_config(cfg, **overrides) -> CodesignProblem:
+    """The co-design problem of a config (its ``[optimize]`` section; keyword overrides win)."""
+    opt = cfg.optimize
+    models = build_models(cfg)
+    design, shape = design_from_config(cfg)
+    kw = dict(
+        mode=cfg.mission.mode,
+        target_h=(cfg.mission.endurance_target_min or 0.0) / 60.0,
+        max_stages=opt.max_stages,
+        max_radius_m=opt.max_radius_m,
+        min_radius_m=opt.min_radius_m,
+        solidity_range=tuple(opt.solidity_range),
+        twist_range_deg=tuple(opt.twist_range_deg),
+        pitch_range_deg=tuple(opt.pitch_range_deg),
+        max_tip_mach=opt.max_tip_mach,
+    )
+    kw.update(overrides)
+    return make_problem(models, shape, design, **kw)
+
+
+def calibration_model_from_config(
+    cfg, *, motor: str = "constant", radius_m=PROP_24IN_RADIUS_M, kv_rpm_per_V=MN7005_KV_RPM_PER_V
+) -> CalibrationModel:
+    """The calibration model of a config's parametric rotor, polar, air and pack voltage.
+
+    ``radius_m`` replaces the config's radius (default: the 24 in test propeller, 0.3048 m;
+    None keeps the config's). The config's motor efficiency (constant model) and circuit values
+    are the start values; unstated circuit values start at :data:`PARAMETERS` defaults."""
+    if motor not in ("constant", "circuit"):
+        raise ValueError(f"motor must be 'constant' or 'circuit', not {motor!r}")
+    models = build_models(cfg)
+    design, shape = design_from_config(cfg)
+    if radius_m is not None:
+        design = eqx.tree_at(lambda d: d.radius_m, design, jnp.asarray(radius_m, float))
+    m = cfg.motor
+    # build_models already applied rotor.cd_offset to the polar: the model's own offset starts 0
+    eta = m.efficiency * m.efficiency_scale if m.model == "constant" else 0.85
+    f = lambda x: jnp.asarray(x, float)  # noqa: E731
+    return CalibrationModel(
+        design=design,
+        shape=shape,
+        polar=models.polar,
+        atmosphere=models.atmosphere,
+        options=models.options,
+        cd_offset=f(0.0),
+        efficiency=f(min(eta, 1.0)),
+        kv_rpm_per_V=f(m.kv_rpm_per_V or kv_rpm_per_V),
+        resistance_ohm=f(
+            PARAMETERS["resistance_ohm"].default if m.resistance_ohm is None else m.resistance_ohm
+        ),
+        no_load_current_A=f(m.no_load_current_A or PARAMETERS["no_load_current_A"].default),
+        voltage_V=f(cfg.battery.nominal_voltage_V),
+        motor=motor,
+    )

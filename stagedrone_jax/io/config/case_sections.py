@@ -1,0 +1,381 @@
+"""The sections of a case: ``[case]``, ``[vehicle]``, ``[rotor]``, ``[atmosphere]``, ``[motor]``,
+``[battery]`` and ``[mission]``.
+
+Each key is declared once, with :func:`~.schema.key`: its default here is both the dataclass
+default and the config default, and the metadata holds its unit, doc, allowed range and rules.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .formatting import Condition
+from .schema import REQUIRED, key
+
+__all__ = [
+    "CaseConfig",
+    "VehicleConfig",
+    "RotorConfig",
+    "AtmosphereConfig",
+    "MotorConfig",
+    "BatteryConfig",
+    "MissionConfig",
+    "NO_GEOMETRY",
+]
+
+NO_GEOMETRY: Condition = ("geometry_file", (None,))
+"""Condition of the parametric-blade keys of ``[rotor]``: no ``geometry_file`` given."""
+TABLE_MODELS = ("efficiency_table", "power_table")
+"""The ``motor.model`` values that read ``motor.table_file``."""
+
+
+@dataclass(frozen=True)
+class CaseConfig:
+    """``[case]``: labels."""
+
+    name: str = key("unnamed", doc="Short case name used in reports and file names.")
+    description: str = key("", doc="Free-text description of the case.")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """``[vehicle]``: masses (kg). Exactly one of battery_budget_kg / battery_fraction is set."""
+
+    takeoff_mass_kg: float = key(
+        REQUIRED,
+        unit="kg",
+        doc="Total take-off mass including all battery packs (10 g to 1 t).",
+        min=0.01,
+        max=1000.0,
+    )
+    n_rotors: int = key(4, unit="-", doc="Number of rotors sharing the weight.", min=1, max=64)
+    battery_budget_kg: float | None = key(
+        None,
+        unit="kg",
+        doc="Total battery mass (all stages together).",
+        min=0.0,
+        min_inclusive=False,
+        range_note="< vehicle.takeoff_mass_kg",
+        requirement="exactly one of battery_budget_kg / battery_fraction",
+    )
+    battery_fraction: float | None = key(
+        None,
+        unit="-",
+        doc="Battery mass as a fraction of take-off mass.",
+        min=0.0,
+        max=1.0,
+        min_inclusive=False,
+        max_inclusive=False,
+        requirement="exactly one of battery_budget_kg / battery_fraction",
+    )
+    payload_kg: float = key(
+        0.0,
+        unit="kg",
+        doc="Payload mass; informational, it is part of the dry mass (takeoff - battery budget).",
+        min=0.0,
+        range_note="< dry mass",
+    )
+
+    @property
+    def battery_budget(self) -> float:
+        """Total battery mass in kg (from battery_budget_kg or battery_fraction)."""
+        if self.battery_budget_kg is not None:
+            return self.battery_budget_kg
+        if self.battery_fraction is None:
+            raise ValueError("neither battery_budget_kg nor battery_fraction is set")
+        return self.battery_fraction * self.takeoff_mass_kg
+
+    @property
+    def dry_mass_kg(self) -> float:
+        """Take-off mass minus the battery budget, kg (> 0 for a validated config)."""
+        return self.takeoff_mass_kg - self.battery_budget
+
+
+@dataclass(frozen=True)
+class RotorConfig:
+    """``[rotor]``: parametric blade or geometry file; angles in degrees, lengths in metres."""
+
+    radius_m: float = key(
+        REQUIRED, unit="m", doc="Rotor tip radius R.", min=0.01, max=10.0, min_inclusive=False
+    )
+    n_blades: int = key(2, unit="-", doc="Number of blades.", min=2, max=12)
+    solidity: float | None = key(
+        None,
+        unit="-",
+        doc="Thrust-weighted rotor solidity sigma = B c_ref / (pi R).",
+        min=0.005,
+        max=0.5,
+        min_inclusive=False,
+        when=NO_GEOMETRY,
+        required_if=NO_GEOMETRY,
+    )
+    twist_deg: float = key(
+        0.0,
+        unit="deg",
+        doc=(
+            "Linear twist root-to-tip, positive = washout (pitch decreases towards the tip), as "
+            "the paper quotes it."
+        ),
+        min=-60.0,
+        max=60.0,
+        when=NO_GEOMETRY,
+    )
+    pitch_075_deg: float | None = key(
+        None,
+        unit="deg",
+        doc="Blade pitch at 75 % radius.",
+        min=-30.0,
+        max=60.0,
+        when=NO_GEOMETRY,
+        requirement="exactly one of pitch_075_deg / root_pitch_deg (without geometry_file)",
+    )
+    root_pitch_deg: float | None = key(
+        None,
+        unit="deg",
+        doc="Blade pitch at the root cutout.",
+        min=-30.0,
+        max=80.0,
+        when=NO_GEOMETRY,
+        requirement="exactly one of pitch_075_deg / root_pitch_deg (without geometry_file)",
+    )
+    root_cutout: float = key(
+        0.15,
+        unit="-",
+        doc="Root cutout r/R where the blade starts.",
+        min=0.0,
+        max=0.6,
+        max_inclusive=False,
+    )
+    taper_ratio: float = key(
+        1.0,
+        unit="-",
+        doc="Tip chord / root chord (linear taper).",
+        min=0.0,
+        max=3.0,
+        min_inclusive=False,
+        when=NO_GEOMETRY,
+    )
+    n_stations: int = key(24, unit="-", doc="Number of blade-element stations.", min=4, max=256)
+    airfoil: str = key(
+        "naca0012",
+        doc=(
+            "A builtin polar name, or a path to a polar file or directory (relative to the config "
+            "file)."
+        ),
+        path=True,
+    )
+    cd_offset: float = key(
+        0.0,
+        unit="-",
+        doc="Constant added to the section drag coefficient (roughness/Reynolds correction).",
+        min=-0.05,
+        max=0.1,
+    )
+    geometry_file: str | None = key(
+        None,
+        doc=(
+            "Path to a UIUC-style blade geometry file with columns r/R c/R beta (relative to the "
+            "config file). When given, solidity, twist, taper and pitch come from the file."
+        ),
+        path=True,
+    )
+    tip_loss: bool = key(True, doc="Apply the Prandtl tip-loss factor.")
+    hub_loss: bool = key(False, doc="Apply the Prandtl hub-loss factor.")
+    swirl: bool = key(
+        False,
+        doc="Include wake swirl (tangential induction, as CCBlade). Off = the paper's hover BEMT.",
+    )
+
+    @property
+    def uses_geometry_file(self) -> bool:
+        """True when the blade comes from ``geometry_file`` rather than the parameters."""
+        return self.geometry_file is not None
+
+
+@dataclass(frozen=True)
+class AtmosphereConfig:
+    """``[atmosphere]``: SI units."""
+
+    density_kg_m3: float = key(
+        1.225, unit="kg/m^3", doc="Air density.", min=0.1, max=2.0, min_inclusive=False
+    )
+    viscosity_Pa_s: float = key(
+        1.81e-5,
+        unit="Pa*s",
+        doc="Dynamic viscosity of air.",
+        min=1e-6,
+        max=1e-4,
+        min_inclusive=False,
+        max_inclusive=False,
+    )
+    speed_of_sound_m_s: float = key(
+        340.3,
+        unit="m/s",
+        doc="Speed of sound.",
+        min=200.0,
+        max=400.0,
+        min_inclusive=False,
+        max_inclusive=False,
+    )
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    """``[motor]``: model choice and its parameters (limits ``None`` = no limit)."""
+
+    model: str = key(
+        "constant",
+        doc=(
+            "Motor model: constant efficiency, an efficiency or power table, or a DC-motor circuit."
+        ),
+        choices=("constant", "efficiency_table", "power_table", "circuit"),
+    )
+    efficiency: float = key(
+        0.8,
+        unit="-",
+        doc=(
+            "Constant motor+ESC efficiency (below 0.01 is not a motor; such values overflow the "
+            "electrical power)."
+        ),
+        min=0.01,
+        max=1.0,
+        when=("model", ("constant",)),
+    )
+    table_file: str | None = key(
+        None,
+        doc=(
+            "Motor table: a path (relative to the config file) or a builtin name such as "
+            "'tmotor_mn7005_kv230_p24x7.2_6s'."
+        ),
+        when=("model", TABLE_MODELS),
+        required_if=("model", TABLE_MODELS),
+        path=True,
+    )
+    kv_rpm_per_V: float | None = key(
+        None,
+        unit="rpm/V",
+        doc="Motor velocity constant Kv.",
+        min=0.0,
+        max=10000.0,
+        min_inclusive=False,
+        when=("model", ("circuit",)),
+        required_if=("model", ("circuit",)),
+    )
+    resistance_ohm: float | None = key(
+        None,
+        unit="ohm",
+        doc="Winding (+ESC) resistance.",
+        min=0.0,
+        max=10.0,
+        when=("model", ("circuit",)),
+        required_if=("model", ("circuit",)),
+    )
+    no_load_current_A: float = key(
+        0.0, unit="A", doc="No-load current I0.", min=0.0, max=100.0, when=("model", ("circuit",))
+    )
+    max_current_A: float | None = key(
+        None, unit="A", doc="Current limit per motor (absent = none).", min=0.0, min_inclusive=False
+    )
+    max_power_W: float | None = key(
+        None,
+        unit="W",
+        doc="Electrical power limit per motor (absent = none).",
+        min=0.0,
+        min_inclusive=False,
+    )
+    max_thrust_N: float | None = key(
+        None, unit="N", doc="Thrust limit per rotor (absent = none).", min=0.0, min_inclusive=False
+    )
+    efficiency_scale: float = key(
+        1.0,
+        unit="-",
+        doc="Multiplier applied to the model's efficiency.",
+        min=0.0,
+        max=1.5,
+        min_inclusive=False,
+    )
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    """``[battery]``: ``model`` is 'paper', 'energy_density' or an absolute path to a JSON fit."""
+
+    cells: int = key(REQUIRED, unit="-", doc="Cells in series (S count).", min=1, max=24)
+    model: str = key(
+        "paper",
+        doc=(
+            "'paper' (the paper's fits for 3/4/6 cells), 'energy_density', or a path to a fitted "
+            "JSON file made by `stagedrone fit-battery` (relative to the config file)."
+        ),
+        path=True,
+        builtin_names=("paper", "energy_density"),
+    )
+    energy_density_Wh_kg: float = key(
+        130.0,
+        unit="Wh/kg",
+        doc="Pack specific energy for model 'energy_density'.",
+        min=10.0,
+        max=1000.0,
+        min_inclusive=False,
+        when=("model", ("energy_density",)),
+    )
+    cell_voltage_V: float = key(3.7, unit="V", doc="Nominal cell voltage.", min=2.5, max=4.4)
+
+    @property
+    def nominal_voltage_V(self) -> float:
+        """cells * cell_voltage_V."""
+        return self.cells * self.cell_voltage_V
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """``[mission]``: durations in minutes."""
+
+    mode: str = key(
+        "target",
+        doc=(
+            "'target': meet target_endurance_min with the lightest battery split; 'max_endurance': "
+            "maximise endurance for the battery budget."
+        ),
+        choices=("target", "max_endurance"),
+    )
+    target_endurance_min: float | None = key(
+        None,
+        unit="min",
+        doc="Target hover endurance (at least 0.1 min = 6 s).",
+        min=0.1,
+        max=10000.0,
+        when=("mode", ("target",)),
+        requirement="required for mode 'target' unless durations_min is given",
+    )
+    max_stages: int = key(500, unit="-", doc="Largest stage count in the sweep.", min=1, max=2000)
+    durations_min: tuple[float, ...] | None = key(
+        None,
+        unit="min",
+        doc=(
+            "Explicit per-stage durations; the stage count is then len(durations_min) and the "
+            "sweep is just that allocation (at most max_stages entries; mode 'target' only)."
+        ),
+        min=0.0,
+        min_inclusive=False,
+        when=("mode", ("target",)),
+    )
+    plot_stages: tuple[int, ...] = key(
+        (1, 2, 13, 100, 500),
+        unit="-",
+        doc=(
+            "Stage counts drawn in the power-vs-time figure (the default is clipped to max_stages)."
+        ),
+        min=1,
+        range_note="<= max_stages",
+    )
+
+    @property
+    def endurance_target_min(self) -> float | None:
+        """The target endurance: target_endurance_min, else sum(durations_min), else None."""
+        if self.target_endurance_min is not None:
+            return self.target_endurance_min
+        if self.durations_min is not None:
+            return math.fsum(self.durations_min)
+        return None

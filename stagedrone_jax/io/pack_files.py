@@ -1,0 +1,257 @@
+"""Pack catalogue files (CSV) and pack model files (JSON).
+
+:func:`read_catalogue` reads the catalogue layouts people have; :func:`fit_catalogue` and
+:func:`paper_vs_catalogue` are the file-level front ends of :mod:`stagedrone_jax.analyses.pack_fit`;
+:func:`save_models` / :func:`load_models` write and read fitted models for ``battery.model``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import pathlib
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+from stagedrone_jax._resources import DATA_DIR
+from stagedrone_jax.analyses.pack_fit import Catalogue, CatalogueFit, fit_packs, paper_vs_packs
+from stagedrone_jax.components.pack import CELL_VOLTAGE_V, PackMassModel
+from stagedrone_jax.io.writer import atomic_write_text
+
+__all__ = [
+    "DRONEAPP_CATALOGUE",
+    "CatalogueError",
+    "fit_catalogue",
+    "load_models",
+    "paper_vs_catalogue",
+    "read_catalogue",
+    "save_models",
+]
+
+#: The 187-pack droneapp catalogue shipped with the package (see data/batteries/SOURCE.md).
+DRONEAPP_CATALOGUE = DATA_DIR / "batteries" / "lipo_packs_droneapp.csv"
+
+
+class CatalogueError(ValueError):
+    """A battery catalogue that cannot be read: names the file, the line and the column."""
+
+
+_CAP_COLS = ("capacity_mah",)
+_MASS_COLS = {"weight_g": 1e-3, "mass_g": 1e-3, "mass_kg": 1.0, "weight_kg": 1.0}
+_CELL_COLS = ("cells",)
+_VOLT_COLS = ("voltage_v",)
+
+
+def read_catalogue(csv_path) -> Catalogue:
+    """Read a pack catalogue.
+
+    Accepted layouts (column names case-insensitive, extra columns ignored):
+
+    * droneapp style, ``;``-separated: ``Voltage_V``, ``Capacity_mAh``, ``Weight_g``;
+    * ``,``-separated: ``cells`` (or ``voltage_V``), ``capacity_mAh``, ``mass_g`` (or ``mass_kg``).
+
+    The delimiter is the one of ``;`` / ``,`` found in the header. Without a ``cells`` column the
+    cell count is ``round(voltage_V / 3.7)``. Blank lines are skipped.
+
+    Raises:
+        CatalogueError: missing file or column, or a row whose value cannot be parsed or is not
+            positive; the message names the file, the line and the column.
+    """
+    path = pathlib.Path(csv_path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as e:
+        raise CatalogueError(f"{path}: cannot read battery catalogue ({e})") from e
+    lines = text.splitlines()
+    if not lines or not lines[0].strip():
+        raise CatalogueError(f"{path}:1: empty battery catalogue (expected a header line)")
+    delim = ";" if lines[0].count(";") >= lines[0].count(",") and ";" in lines[0] else ","
+    rows = list(csv.reader(lines, delimiter=delim))
+    header = [h.strip() for h in rows[0]]
+    lower = [h.lower() for h in header]
+
+    def find(names) -> int | None:
+        for n in names:
+            if n in lower:
+                return lower.index(n)
+        return None
+
+    i_cap = find(_CAP_COLS)
+    i_mass = find(tuple(_MASS_COLS))
+    i_cells = find(_CELL_COLS)
+    i_volt = find(_VOLT_COLS)
+    missing = []
+    if i_cap is None:
+        missing.append("capacity_mAh")
+    if i_mass is None:
+        missing.append("Weight_g / mass_g / mass_kg")
+    if i_cells is None and i_volt is None:
+        missing.append("cells / Voltage_V")
+    if missing:
+        raise CatalogueError(
+            f"{path}:1: missing column(s) {', '.join(missing)} in header {header} "
+            "(expected Voltage_V;Capacity_mAh;Weight_g or cells,capacity_mAh,mass_g)"
+        )
+    mass_scale = _MASS_COLS[lower[i_mass]]
+
+    def value(row, i, lineno) -> float:
+        name = header[i]
+        if i >= len(row) or not row[i].strip():
+            raise CatalogueError(f"{path}:{lineno}: column {name!r}: missing value")
+        s = row[i].strip()
+        try:
+            v = float(s)
+        except ValueError:
+            raise CatalogueError(
+                f"{path}:{lineno}: column {name!r}: cannot parse {s!r} as a number"
+            ) from None
+        if not (math.isfinite(v) and v > 0):
+            raise CatalogueError(f"{path}:{lineno}: column {name!r}: expected > 0, got {s!r}")
+        return v
+
+    cells, caps, masses, linenos = [], [], [], []
+    for lineno, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        cap = value(row, i_cap, lineno)
+        mass = value(row, i_mass, lineno) * mass_scale
+        if i_cells is not None:
+            n = value(row, i_cells, lineno)
+            if n != round(n):
+                raise CatalogueError(
+                    f"{path}:{lineno}: column {header[i_cells]!r}: expected an integer, got {n!r}"
+                )
+            n = int(round(n))
+        else:
+            n = int(round(value(row, i_volt, lineno) / CELL_VOLTAGE_V))
+            if n < 1:
+                raise CatalogueError(
+                    f"{path}:{lineno}: column {header[i_volt]!r}: voltage below one cell"
+                )
+        cells.append(n)
+        caps.append(cap)
+        masses.append(mass)
+        linenos.append(lineno)
+    if not caps:
+        raise CatalogueError(f"{path}: no packs in battery catalogue")
+    return Catalogue(
+        path=str(path),
+        cells=np.asarray(cells, dtype=int),
+        capacity_mAh=np.asarray(caps, dtype=float),
+        mass_kg=np.asarray(masses, dtype=float),
+        lines=np.asarray(linenos, dtype=int),
+    )
+
+
+def fit_catalogue(csv_path, *, cells: int | Iterable[int] | None = None) -> CatalogueFit:
+    """Fit ``mass_kg = a C^2 + b C + c`` per cell count on a catalogue file
+    (:func:`~stagedrone_jax.analyses.pack_fit.fit_packs` on :func:`read_catalogue`).
+
+    Raises:
+        CatalogueError: unreadable catalogue (file, line, column named).
+    """
+    return fit_packs(read_catalogue(csv_path), cells=cells)
+
+
+def paper_vs_catalogue(catalogue: Catalogue | str | os.PathLike) -> dict[int, dict]:
+    """:func:`~stagedrone_jax.analyses.pack_fit.paper_vs_packs` on a catalogue or its file."""
+    cat = catalogue if isinstance(catalogue, Catalogue) else read_catalogue(catalogue)
+    return paper_vs_packs(cat)
+
+
+_FORMAT = "stagedrone_jax.battery.PackMassModel"  # the file format's name, kept stable
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(float(x)) else None
+
+
+def _model_to_json(m: PackMassModel, info: Mapping) -> dict:
+    lo, hi = (float(v) for v in np.asarray(m.capacity_range_mAh))
+    return {
+        "cells": int(m.cells),
+        "a_kg_per_mAh2": float(m.a_kg_per_mAh2),
+        "b_kg_per_mAh": float(m.b_kg_per_mAh),
+        "c_kg": float(m.c_kg),
+        "cell_voltage_V": float(m.cell_voltage_V),
+        # JSON has no inf/NaN: an unbounded end or an unknown statistic is written as null.
+        "capacity_range_mAh": [_finite_or_none(lo), _finite_or_none(hi)],
+        "residual_std_kg": _finite_or_none(m.residual_std_kg),
+        "r2": _finite_or_none(m.r2),
+        "n_packs": int(info.get("n_packs", 0)),
+        "source": str(info.get("source", "")),
+    }
+
+
+def save_models(
+    models: Mapping[int, PackMassModel],
+    path,
+    *,
+    note: str = "",
+    info: Mapping[int, Mapping] | None = None,
+) -> pathlib.Path:
+    """Write pack mass models to a standard JSON file (atomically).
+
+    The file is ``{"format": ..., "version": 1, "note": ..., "models": {"6": {...}, ...}}``;
+    non-finite numbers are written as ``null``. ``info`` (cells -> ``source``, ``n_packs``) says
+    where each model came from; a :class:`~stagedrone_jax.analyses.pack_fit.CatalogueFit` carries
+    its own. Returns the path written.
+    """
+    if info is None:
+        info = getattr(models, "info", {})
+    path = pathlib.Path(path)
+    doc = {
+        "format": _FORMAT,
+        "version": 1,
+        "note": note,
+        "models": {
+            str(int(k)): _model_to_json(m, info.get(k, {})) for k, m in sorted(models.items())
+        },
+    }
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, text)
+    return path
+
+
+def load_models(path) -> dict[int, PackMassModel]:
+    """Read models written by :func:`save_models` (cells -> :class:`PackMassModel`).
+
+    Raises:
+        ValueError: not such a file, or a model entry lacks a field (file and entry named).
+    """
+    path = pathlib.Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: cannot read battery model JSON ({e})") from e
+    if not isinstance(doc, dict) or doc.get("format") != _FORMAT or "models" not in doc:
+        raise ValueError(f"{path}: not a battery model file (expected format {_FORMAT!r})")
+
+    def num(x, default):
+        return default if x is None else float(x)
+
+    out = {}
+    for key, d in doc["models"].items():
+        try:
+            lo, hi = d["capacity_range_mAh"]
+            m = PackMassModel(
+                a_kg_per_mAh2=float(d["a_kg_per_mAh2"]),
+                b_kg_per_mAh=float(d["b_kg_per_mAh"]),
+                c_kg=float(d["c_kg"]),
+                cell_voltage_V=num(d.get("cell_voltage_V"), CELL_VOLTAGE_V),
+                capacity_range_mAh=(num(lo, 0.0), num(hi, math.inf)),
+                residual_std_kg=num(d.get("residual_std_kg"), math.nan),
+                r2=num(d.get("r2"), math.nan),
+                cells=int(d.get("cells", key)),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{path}: model {key!r}: bad or missing field ({e!r})") from e
+        cells = int(m.cells)
+        if cells != int(key):
+            raise ValueError(f"{path}: model {key!r} has cells = {cells}")
+        out[cells] = m
+    return out

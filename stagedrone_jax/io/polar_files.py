@@ -1,0 +1,506 @@
+"""Reading airfoil polars from files, post-stall extension, and the packaged tables.
+
+Everything here runs in NumPy at load time and ends in
+:meth:`stagedrone_jax.components.polar.Polar.from_samples`; the differentiable lookup lives in
+:mod:`stagedrone_jax.components.polar`.
+
+Formats
+    * XFOIL / xflr5 text polars (one Re per file): a few header lines, one of which carries
+      ``Re = 0.100 e 6`` (Re in millions), a column header starting with ``alpha CL CD``, a dashes
+      line, then whitespace-separated rows. Non-converged alphas are simply missing.
+    * CCBlade-style tables (byuflowlab/CCBlade.jl ``AlphaAF`` files): three header lines (name, Re,
+      Mach), then ``alpha_deg cl cd [cm]`` rows covering -180..180 deg.
+    * The CSV written by ``scripts/make_default_polar.py``: ``#`` comment lines, a header
+      ``re,alpha_deg,cl,cd``, then rows grouped by Re (full circle per Re).
+
+Packaged tables (``stagedrone_jax/data/polars``, each folder/file cited in its ``SOURCE.md``)
+    ``naca0012``          NACA 0012, NeuralFoil (Sharpe, MIT) n_crit 9, Re 2e4..3e6, Viterna beyond
+                          +-20 deg; the default (:func:`default_polar`).
+    ``naca0012_ccblade``  NACA 0012 table used by CCBlade.jl for the Ramasamy (2010) hover rotor.
+    ``naca0012_xfoil``    XFOIL/xflr5 NACA 0012, n_crit 6, Re 3e4..3e6 (qprop.c, MIT).
+    ``clarky_xfoil``      XFOIL/xflr5 Clark Y, n_crit 7, Re 3e4..5e5 (qprop.c, MIT).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import pathlib
+import re as _re
+import warnings
+
+import numpy as np
+
+from stagedrone_jax._resources import DATA_DIR as _PACKAGE_DATA
+from stagedrone_jax.components.polar import Polar
+
+__all__ = [
+    "PolarFileError",
+    "viterna_extend",
+    "read_xfoil_polar",
+    "load_xfoil_directory",
+    "read_ccblade_table",
+    "load_ccblade_table",
+    "read_polar_csv",
+    "load_polar_csv",
+    "load_polar",
+    "default_polar",
+    "BUILTIN_POLARS",
+    "DATA_DIR",
+]
+
+DATA_DIR = _PACKAGE_DATA / "polars"
+
+#: builtin name -> path relative to DATA_DIR
+BUILTIN_POLARS: dict[str, str] = {
+    "naca0012": "naca0012_neuralfoil.csv",
+    "naca0012_ccblade": "naca0012_ccblade.txt",
+    "naca0012_xfoil": "xfoil_naca0012_ncrit6",
+    "clarky_xfoil": "xfoil_clarky_ncrit7",
+}
+
+PathLike = str | os.PathLike
+
+
+class PolarFileError(ValueError):
+    """A polar file could not be parsed; the message starts with ``<file>:<line>:``."""
+
+    def __init__(self, path: PathLike, line: int | None, message: str):
+        self.path = str(path)
+        self.line = line
+        where = f"{self.path}:{line}" if line is not None else self.path
+        super().__init__(f"{where}: {message}")
+
+
+# --------------------------------------------------------------------------------------------
+# Viterna-Corrigan post-stall extension
+# --------------------------------------------------------------------------------------------
+
+_CL_ADJ = 0.7  # lift scale in the reversed-flow (trailing edge first) quadrants, as AirfoilPrep
+
+
+def _clean_samples(alpha_deg, cl, cd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drop non-finite rows, sort by alpha and average duplicated alphas."""
+    a = np.asarray(alpha_deg, dtype=float).ravel()
+    c_l = np.asarray(cl, dtype=float).ravel()
+    c_d = np.asarray(cd, dtype=float).ravel()
+    if not (a.size == c_l.size == c_d.size):
+        raise ValueError("alpha_deg, cl and cd must have the same length")
+    ok = np.isfinite(a) & np.isfinite(c_l) & np.isfinite(c_d)
+    a, c_l, c_d = a[ok], c_l[ok], c_d[ok]
+    a_u, inv, counts = np.unique(a, return_inverse=True, return_counts=True)
+    cl_u = np.bincount(inv, weights=c_l) / counts
+    cd_u = np.bincount(inv, weights=c_d) / counts
+    return a_u, cl_u, cd_u
+
+
+def _viterna_side(
+    alpha_join_rad: float,
+    cl_join: float,
+    cd_join: float,
+    cd_max: float,
+    cd_180: float,
+    step_rad: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positive-side extension from ``alpha_join_rad`` (0 < a_j < pi/2, excluded) to pi.
+
+    Viterna & Corrigan (1981):
+        cl = cd_max/2 sin(2a) + A cos^2(a)/sin(a),  A = (cl_j - cd_max s_j c_j) s_j / c_j^2
+        cd = cd_max sin^2(a) + B cos(a),            B = (cd_j - cd_max s_j^2) / c_j
+    with s_j = sin(a_j), c_j = cos(a_j),
+    on [a_j, pi/2]; on [pi/2, pi - a_j] the same curves mirrored about 90 deg (cl scaled by -0.7,
+    AirfoilPrep's reversed-flow adjustment); on [pi - a_j, pi] cl goes linearly to 0 and cd
+    linearly from cd_j to ``cd_180`` (AirfoilPrep holds cd constant there; ramping to the
+    two-side mean keeps the table continuous across +-180 deg for cambered airfoils).
+    """
+    sj, cj = np.sin(alpha_join_rad), np.cos(alpha_join_rad)
+    A = (cl_join - cd_max * sj * cj) * sj / cj**2
+    B = (cd_join - cd_max * sj**2) / cj
+
+    def viterna(a):
+        s, c = np.sin(a), np.cos(a)
+        return 0.5 * cd_max * np.sin(2.0 * a) + A * c**2 / s, cd_max * s**2 + B * c
+
+    def seg(a0, a1):
+        n = max(int(np.ceil((a1 - a0) / step_rad)), 2)
+        return np.linspace(a0, a1, n + 1)[1:]  # excludes a0 (already present)
+
+    a1 = seg(alpha_join_rad, 0.5 * np.pi)
+    cl1, cd1 = viterna(a1)
+    a2 = seg(0.5 * np.pi, np.pi - alpha_join_rad)
+    cl2, cd2 = viterna(np.pi - a2)
+    cl2 = -_CL_ADJ * cl2
+    a3 = seg(np.pi - alpha_join_rad, np.pi)
+    frac = (a3 - (np.pi - alpha_join_rad)) / alpha_join_rad  # 0 -> 1
+    cl3 = -_CL_ADJ * cl_join * (1.0 - frac)
+    cd3 = cd_join + frac * (cd_180 - cd_join)
+    return (
+        np.concatenate([a1, a2, a3]),
+        np.concatenate([cl1, cl2, cl3]),
+        np.concatenate([cd1, cd2, cd3]),
+    )
+
+
+def viterna_extend(
+    alpha_deg,
+    cl,
+    cd,
+    *,
+    cd_max: float | None = None,
+    aspect_ratio: float = 10.0,
+    step_deg: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Extend a polar known on [alpha_min, alpha_max] (e.g. XFOIL's -15..15 deg) to -180..180 deg.
+
+    Viterna-Corrigan post-stall model (L. A. Viterna and R. D. Corrigan, "Fixed pitch rotor
+    performance of large horizontal axis wind turbines", NASA CP-2230, 1981), in the full-circle
+    arrangement of AirfoilPrep.py / CCBlade (S. A. Ning, WISDEM/AirfoilPreppy and
+    WISDEM/CCBlade, Apache-2.0; also AeroDyn's AirfoilPrep): Viterna curves from the last data
+    point up to 90 deg, mirrored with cl scaled by 0.7 from 90 to 180 - alpha_max, and a linear
+    return of cl to 0 at 180 deg. Unlike AirfoilPrep (which reuses the positive-side constants),
+    the negative side gets its own Viterna constants from the first data point, so both joins
+    are continuous for cambered airfoils too. See :func:`_viterna_side` for the formulas.
+
+    Args:
+        alpha_deg: angles of attack [deg], any order, may be irregular (missing non-converged
+            points); duplicates are averaged and non-finite rows dropped. Must include at least
+            one negative and one positive angle, all within (-90, 90) deg.
+        cl, cd: lift and drag coefficients at ``alpha_deg``.
+        cd_max: drag coefficient at 90 deg. Default ``1.11 + 0.018 * aspect_ratio`` (Viterna &
+            Corrigan's finite-aspect-ratio estimate; 1.29 for aspect ratio 10), and never below
+            the largest input cd.
+        aspect_ratio: blade aspect ratio used for the default ``cd_max`` (capped at 50).
+        step_deg: angular spacing [deg] of the added points.
+
+    Returns:
+        (alpha_deg_full, cl_full, cd_full): sorted, from exactly -180 to 180 deg inclusive; the
+        input points are kept unchanged.
+    """
+    a, c_l, c_d = _clean_samples(alpha_deg, cl, cd)
+    if a.size < 2:
+        raise ValueError("need at least two finite (alpha, cl, cd) samples")
+    if not (a[0] < 0.0 < a[-1]):
+        raise ValueError("samples must include negative and positive angles of attack")
+    if a[0] <= -90.0 or a[-1] >= 90.0:
+        raise ValueError("viterna_extend expects data within (-90, 90) deg")
+    if cd_max is None:
+        cd_max = 1.11 + 0.018 * min(float(aspect_ratio), 50.0)
+    cd_max = max(float(cd_max), float(np.max(c_d)))
+    cd_180 = 0.5 * (c_d[0] + c_d[-1])
+    step = np.deg2rad(step_deg)
+    ap, clp, cdp = _viterna_side(np.deg2rad(a[-1]), c_l[-1], c_d[-1], cd_max, cd_180, step)
+    # Negative side: mirror (alpha -> -alpha, cl -> -cl), extend, mirror back.
+    an, cln, cdn = _viterna_side(np.deg2rad(-a[0]), -c_l[0], c_d[0], cd_max, cd_180, step)
+    alpha_full = np.concatenate([-np.rad2deg(an[::-1]), a, np.rad2deg(ap)])
+    cl_full = np.concatenate([-cln[::-1], c_l, clp])
+    cd_full = np.concatenate([cdn[::-1], c_d, cdp])
+    alpha_full[0], alpha_full[-1] = -180.0, 180.0  # exact ends despite rounding
+    return alpha_full, cl_full, cd_full
+
+
+# --------------------------------------------------------------------------------------------
+# XFOIL / xflr5
+# --------------------------------------------------------------------------------------------
+
+_RE_HEADER = _re.compile(r"\bRe\s*=\s*([-+0-9.]+)\s*e\s*([-+]?\d+)", _re.IGNORECASE)
+_RE_FILENAME = _re.compile(r"re\s*([0-9]*\.?[0-9]+)\s*e\s*([-+]?\d+)", _re.IGNORECASE)
+
+
+def _read_lines(path: PathLike) -> list[str]:
+    try:
+        # universal newlines: LF, CRLF and CR files all read the same
+        with open(path, encoding="utf-8", errors="replace", newline=None) as f:
+            return f.read().splitlines()
+    except OSError as exc:
+        raise PolarFileError(path, None, f"cannot read polar file ({exc.strerror})") from exc
+
+
+def _re_from_filename(path: PathLike) -> float | None:
+    m = _RE_FILENAME.search(pathlib.Path(path).name)
+    return float(m.group(1)) * 10.0 ** int(m.group(2)) if m else None
+
+
+def read_xfoil_polar(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Read one XFOIL or xflr5 text polar.
+
+    Re is taken from the ``Re = 0.100 e 6`` header line (mantissa times 10^exponent; xflr5 and
+    XFOIL write it in millions); if the header has none, from a file name like
+    ``naca0012_re0.100e6.txt``. A header/file-name mismatch above 1 % is warned about and the
+    header wins. LF and CRLF line endings are accepted.
+
+    Returns:
+        (re, alpha_deg, cl, cd) with the rows in file order (not sorted, duplicates kept).
+
+    Raises:
+        PolarFileError: missing column header or Re, a row that is not numeric or has fewer than
+            three columns, or no data rows; the message names the file and line number.
+    """
+    lines = _read_lines(path)
+    re_value: float | None = None
+    header_line: int | None = None
+    for i, line in enumerate(lines):
+        tokens = line.split()
+        if not tokens:
+            continue
+        if re_value is None:
+            m = _RE_HEADER.search(line)
+            if m:
+                try:
+                    re_value = float(m.group(1)) * 10.0 ** int(m.group(2))
+                except ValueError:
+                    raise PolarFileError(
+                        path, i + 1, f"cannot parse Re in {line.strip()!r}"
+                    ) from None
+        if tokens[0].lower() == "alpha":
+            header_line = i
+            break
+    if header_line is None:
+        raise PolarFileError(path, None, "no column header line starting with 'alpha' found")
+    cols = [t.lower() for t in lines[header_line].split()]
+    if len(cols) < 3 or cols[1] != "cl" or cols[2] != "cd":
+        raise PolarFileError(
+            path, header_line + 1, f"expected columns 'alpha CL CD ...', got {lines[header_line]!r}"
+        )
+    fname_re = _re_from_filename(path)
+    if re_value is None:
+        if fname_re is None:
+            raise PolarFileError(path, None, "no 'Re = ... e 6' header line and no Re in file name")
+        re_value = fname_re
+    elif fname_re is not None and abs(fname_re / re_value - 1.0) > 0.01:
+        warnings.warn(
+            f"{path}: header Re = {re_value:g} but file name says {fname_re:g}; using the header",
+            stacklevel=2,
+        )
+    if not re_value > 0:
+        raise PolarFileError(path, None, f"Reynolds number must be positive, got {re_value:g}")
+
+    rows: list[tuple[float, float, float]] = []
+    for i in range(header_line + 1, len(lines)):
+        tokens = lines[i].split()
+        if not tokens or set(lines[i].strip()) <= set("- "):
+            continue  # blank or dashes line
+        if len(tokens) < 3:
+            raise PolarFileError(path, i + 1, f"expected at least 3 columns, got {lines[i]!r}")
+        try:
+            rows.append((float(tokens[0]), float(tokens[1]), float(tokens[2])))
+        except ValueError:
+            raise PolarFileError(
+                path, i + 1, f"non-numeric data row {lines[i].strip()!r}"
+            ) from None
+    if not rows:
+        raise PolarFileError(path, len(lines), "no data rows after the column header")
+    data = np.array(rows)
+    return float(re_value), data[:, 0], data[:, 1], data[:, 2]
+
+
+def _is_xfoil_file(path: PathLike) -> bool:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            head = [next(f, "") for _ in range(40)]
+    except OSError:
+        return False
+    return any(line.split()[:1] == ["alpha"] or _RE_HEADER.search(line) for line in head)
+
+
+def load_xfoil_directory(
+    path: PathLike,
+    *,
+    cd_max: float | None = None,
+    aspect_ratio: float = 10.0,
+    n_alpha: int = 720,
+) -> Polar:
+    """All XFOIL/xflr5 polars of a directory (``*.txt``, ``*.dat``, ``*.pol``) as one Polar.
+
+    Each file is read with :func:`read_xfoil_polar`, extended to the full circle with
+    :func:`viterna_extend` (``cd_max``, ``aspect_ratio`` passed on), sorted by Re and resampled by
+    :meth:`Polar.from_samples`. Files at the same Re are an error. Re outside the directory's
+    range is clamped by the lookup.
+    """
+    folder = pathlib.Path(path)
+    files = sorted(
+        p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in (".txt", ".dat", ".pol")
+    )
+    if not files:
+        raise PolarFileError(folder, None, "no polar files (*.txt, *.dat, *.pol) in directory")
+    polars = []
+    for f in files:
+        re_f, a, c_l, c_d = read_xfoil_polar(f)
+        polars.append(
+            (re_f, f, *viterna_extend(a, c_l, c_d, cd_max=cd_max, aspect_ratio=aspect_ratio))
+        )
+    polars.sort(key=lambda t: t[0])
+    res = np.array([p[0] for p in polars])
+    dup = np.nonzero(np.diff(res) <= 0)[0]
+    if dup.size:
+        i = int(dup[0])
+        raise PolarFileError(polars[i + 1][1], None, f"same Re {res[i]:g} as {polars[i][1].name}")
+    return Polar.from_samples(
+        [p[2] for p in polars],
+        res,
+        [p[3] for p in polars],
+        [p[4] for p in polars],
+        n_alpha=n_alpha,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# CCBlade-style full-circle tables and the project CSV
+# --------------------------------------------------------------------------------------------
+
+
+def read_ccblade_table(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Read a CCBlade.jl-style airfoil file (byuflowlab/CCBlade.jl, ``AlphaAF(filename)``).
+
+    Layout: line 1 name, line 2 Reynolds number, line 3 Mach number, then rows
+    ``alpha_deg cl cd [cm]`` (whitespace separated) that should cover -180..180 deg. Blank lines
+    are skipped; LF and CRLF accepted.
+
+    Returns:
+        (re, alpha_deg, cl, cd); ``re`` as written (0.0 when the file does not specify one).
+    """
+    lines = _read_lines(path)
+    if len(lines) < 4:
+        raise PolarFileError(path, len(lines), "expected name, Re and Mach lines, then data rows")
+    try:
+        re_value = float(lines[1].split()[0])
+    except (ValueError, IndexError):
+        raise PolarFileError(path, 2, f"expected the Reynolds number, got {lines[1]!r}") from None
+    try:
+        float(lines[2].split()[0])
+    except (ValueError, IndexError):
+        raise PolarFileError(path, 3, f"expected the Mach number, got {lines[2]!r}") from None
+    rows: list[tuple[float, float, float]] = []
+    for i in range(3, len(lines)):
+        tokens = lines[i].replace(",", " ").split()
+        if not tokens:
+            continue
+        if len(tokens) < 3:
+            raise PolarFileError(path, i + 1, f"expected 'alpha cl cd [cm]', got {lines[i]!r}")
+        try:
+            rows.append((float(tokens[0]), float(tokens[1]), float(tokens[2])))
+        except ValueError:
+            raise PolarFileError(
+                path, i + 1, f"non-numeric data row {lines[i].strip()!r}"
+            ) from None
+    if not rows:
+        raise PolarFileError(path, len(lines), "no data rows")
+    data = np.array(rows)
+    return re_value, data[:, 0], data[:, 1], data[:, 2]
+
+
+def load_ccblade_table(path: PathLike, *, cd_offset: float = 0.0, n_alpha: int = 720) -> Polar:
+    """A CCBlade-style full-circle table as a Re-independent :class:`Polar`.
+
+    ``cd_offset`` is added to every cd (CCBlade.jl's authors use +0.014 for the low-Re Ramasamy
+    hover test). Irregular or duplicated alphas are sorted and averaged first.
+    """
+    re_value, a, c_l, c_d = read_ccblade_table(path)
+    a, c_l, c_d = _clean_samples(a, c_l, c_d)
+    if a[0] > -179.0 or a[-1] < 179.0:
+        raise PolarFileError(path, None, "CCBlade table must span -180..180 deg")
+    return Polar.from_samples(
+        a,
+        [re_value if re_value > 0 else 1.0e6],
+        c_l,
+        c_d + cd_offset,
+        n_alpha=n_alpha,
+    )
+
+
+def read_polar_csv(
+    path: PathLike,
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Read the project CSV (``#`` comments, header ``re,alpha_deg,cl,cd``), grouped by Re.
+
+    Returns:
+        (re, alpha_deg, cl, cd): ascending unique Re (m,), and lists of m arrays sorted by alpha.
+    """
+    lines = _read_lines(path)
+    body = [(i, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not body:
+        raise PolarFileError(path, None, "empty CSV")
+    i0, header = body[0]
+    cols = [c.strip().lower() for c in header.split(",")]
+    want = ["re", "alpha_deg", "cl", "cd"]
+    if cols[:4] != want:
+        raise PolarFileError(path, i0 + 1, f"expected header {','.join(want)}, got {header!r}")
+    rows = []
+    for i, ln in body[1:]:
+        parts = ln.split(",")
+        try:
+            rows.append([float(p) for p in parts[:4]])
+        except ValueError:
+            raise PolarFileError(path, i + 1, f"non-numeric row {ln!r}") from None
+        if len(parts) < 4:
+            raise PolarFileError(path, i + 1, f"expected 4 columns, got {ln!r}")
+    data = np.array(rows)
+    res = np.unique(data[:, 0])
+    alphas, cls, cds = [], [], []
+    for r in res:
+        a, c_l, c_d = _clean_samples(*data[data[:, 0] == r, 1:4].T)
+        alphas.append(a)
+        cls.append(c_l)
+        cds.append(c_d)
+    return res, alphas, cls, cds
+
+
+def load_polar_csv(path: PathLike, *, n_alpha: int = 720) -> Polar:
+    """The project CSV (see :func:`read_polar_csv`) as an (alpha, Re) :class:`Polar`."""
+    res, alphas, cls, cds = read_polar_csv(path)
+    return Polar.from_samples(alphas, res, cls, cds, n_alpha=n_alpha)
+
+
+# --------------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=1)
+def default_polar() -> Polar:
+    """The packaged default: NACA 0012 from NeuralFoil, Re 2e4..3e6 (cached).
+
+    Generated by ``scripts/make_default_polar.py`` (NeuralFoil, P. D. Sharpe, MIT licence,
+    ``xlarge`` model, n_crit 9; Viterna-Corrigan beyond +-20 deg). See docs/polars.md. The
+    arrays' dtype follows JAX's x64 setting at the first call.
+    """
+    return load_polar_csv(DATA_DIR / BUILTIN_POLARS["naca0012"])
+
+
+def load_polar(spec: str | os.PathLike | Polar) -> Polar:
+    """A :class:`Polar` from a builtin name, a file or a directory.
+
+    Args:
+        spec: one of :data:`BUILTIN_POLARS` (``"naca0012"`` = :func:`default_polar`,
+            ``"naca0012_ccblade"``, ``"naca0012_xfoil"``, ``"clarky_xfoil"``); or a directory of
+            XFOIL/xflr5 polars; or a file: ``*.csv`` in the project format, a single XFOIL/xflr5
+            polar (Viterna-extended, Re-independent), or a CCBlade-style table. A :class:`Polar`
+            is returned unchanged.
+
+    Raises:
+        ValueError: neither a builtin name nor an existing path (the message lists the builtins).
+        PolarFileError: the file could not be parsed.
+    """
+    if isinstance(spec, Polar):
+        return spec
+    if isinstance(spec, str) and spec in BUILTIN_POLARS:
+        if spec == "naca0012":
+            return default_polar()
+        target = DATA_DIR / BUILTIN_POLARS[spec]
+        if target.is_dir():
+            return load_xfoil_directory(target)
+        return load_ccblade_table(target)
+    p = pathlib.Path(spec)
+    if p.is_dir():
+        return load_xfoil_directory(p)
+    if p.is_file():
+        if p.suffix.lower() == ".csv":
+            return load_polar_csv(p)
+        if _is_xfoil_file(p):
+            re_value, a, c_l, c_d = read_xfoil_polar(p)
+            a_f, cl_f, cd_f = viterna_extend(a, c_l, c_d)
+            return Polar.from_samples(a_f, [re_value], cl_f, cd_f)
+        return load_ccblade_table(p)
+    raise ValueError(
+        f"unknown polar {str(spec)!r}: not an existing file or directory, and not one of the "
+        f"builtin names {', '.join(sorted(BUILTIN_POLARS))}"
+    )
