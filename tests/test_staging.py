@@ -198,7 +198,7 @@ def _polar_like(name, like):
     p = load_polar(name)
     if p.n_re == 1:
         cl, cd = (jnp.tile(x, (like.n_re, 1)) for x in (p.cl, p.cd))
-        p = Polar(cl, cd, like.log10_re_min, like.dlog10_re, name=like.name)
+        p = Polar(cl, cd, like.log10_re_min, like.dlog10_re)
     assert p.cl.shape == like.cl.shape
     return p
 
