@@ -50,6 +50,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from stagedrone_jax.io.compile_cache import enable_compilation_cache  # noqa: E402
+
+enable_compilation_cache()  # compiled programs are reused by the next run (folder: see docs)
+
 import jax.numpy as jnp  # noqa: E402
 import matplotlib  # noqa: E402
 

@@ -18,10 +18,15 @@ class UserError(Exception):
     """A problem with the user's input: printed without a traceback, exit code 2."""
 
 
-def _enable_x64():
+def _setup_jax(args) -> None:
+    """Float64 everywhere, and the persistent compilation cache unless ``--no-cache``."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if not args.no_cache:
+        from stagedrone_jax.io.compile_cache import enable_compilation_cache
+
+        enable_compilation_cache()
 
 
 def _prepare_out(out: pathlib.Path, force: bool, names: list[str]) -> None:
@@ -53,7 +58,13 @@ def _positive_int(text: str) -> int:
 
 
 def cmd_rotor(args) -> int:
-    _enable_x64()
+    if args.json:  # before any work: refuse what would be lost
+        from stagedrone_jax.io.writer import check_replaceable
+
+        target = check_replaceable(args.json)
+        if target.exists() and not args.force:
+            raise UserError(f"{target}: exists; use --force to overwrite (nothing was written)")
+    _setup_jax(args)
     import jax
     import jax.numpy as jnp
 
@@ -135,7 +146,7 @@ def cmd_rotor(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    _enable_x64()
+    _setup_jax(args)
     from stagedrone_jax.app.case import run_case, summary_table, write_sweep_outputs
     from stagedrone_jax.io.config import load_config
 
@@ -155,7 +166,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    _enable_x64()
+    _setup_jax(args)
     from stagedrone_jax.app.reproduce import (
         CASES,
         CHECKPOINT,
@@ -206,7 +217,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_fit_battery(args) -> int:
-    _enable_x64()
+    _setup_jax(args)
     from stagedrone_jax.app.fit_battery import fit_battery_command, format_fit_table
     from stagedrone_jax.io.pack_files import CatalogueError
 
@@ -236,7 +247,7 @@ def cmd_init(args) -> int:
 
 
 def cmd_optimize(args) -> int:
-    _enable_x64()
+    _setup_jax(args)
     from stagedrone_jax.app.optimize import (
         CHECKPOINT_NAME,
         OUTPUT_NAMES,
@@ -297,6 +308,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--version", action="version", version=f"stagedrone {dist_version}", help="show the version"
     )
     p.add_argument("--debug", action="store_true", help="show the Python traceback on input errors")
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache for this run (default folder "
+        "~/.cache/stagedrone_jax/jax; move it with STAGEDRONE_CACHE_DIR=DIR, switch it off "
+        "with STAGEDRONE_CACHE_DIR=off)",
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     r = sub.add_parser(
@@ -346,6 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
         "[default: 0]",
     )
     r.add_argument("--json", metavar="OUT", help="also write the points to this JSON file")
+    r.add_argument("--force", action="store_true", help="overwrite the --json file if it exists")
     r.set_defaults(func=cmd_rotor)
 
     s = sub.add_parser(
@@ -481,8 +500,16 @@ def _data_file_errors() -> tuple[type[Exception], ...]:
     from stagedrone_jax.io.motor_tables import MotorTableError
     from stagedrone_jax.io.pack_files import CatalogueError
     from stagedrone_jax.io.polar_files import PolarFileError
+    from stagedrone_jax.io.writer import OutputError
 
-    return (PolarFileError, GeometryFileError, MotorTableError, CatalogueError, ReproduceError)
+    return (
+        PolarFileError,
+        GeometryFileError,
+        MotorTableError,
+        CatalogueError,
+        ReproduceError,
+        OutputError,
+    )
 
 
 def main(argv=None) -> int:

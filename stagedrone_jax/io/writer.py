@@ -15,7 +15,27 @@ import tempfile
 from collections.abc import Callable
 from typing import IO
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "save_figure"]
+__all__ = ["OutputError", "atomic_write", "atomic_write_bytes", "atomic_write_text", "save_figure"]
+
+
+class OutputError(ValueError):
+    """An output path that must not be written (names the path and why)."""
+
+
+def check_replaceable(path) -> pathlib.Path:
+    """``path`` as a Path, after checking that writing it replaces at most a regular file.
+
+    A rename swaps whatever the path names, so a device (``/dev/null``), a folder, a pipe or a
+    symbolic link there is refused rather than replaced."""
+    path = pathlib.Path(path)
+    if os.path.lexists(path) and not (path.is_file() and not path.is_symlink()):
+        kind = (
+            "a symbolic link"
+            if path.is_symlink()
+            else ("a folder" if path.is_dir() else "not a regular file")
+        )
+        raise OutputError(f"{path}: is {kind}; refusing to replace it (nothing was written)")
+    return path
 
 
 def _umask() -> int:
@@ -27,8 +47,9 @@ def _umask() -> int:
 def atomic_write(path, write: Callable[[IO[bytes]], None]) -> pathlib.Path:
     """Call ``write(fh)`` on a binary temporary file beside ``path``, then rename it to ``path``.
 
-    The folder is created if missing. Returns ``path`` as a :class:`pathlib.Path`."""
-    path = pathlib.Path(path)
+    The folder is created if missing. Returns ``path`` as a :class:`pathlib.Path`. Raises
+    :class:`OutputError` when ``path`` names something other than a regular file."""
+    path = check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
