@@ -251,3 +251,24 @@ def test_plot_and_command(tmp_path):
     assert load_models(summary["models_json"]).keys() == fit_catalogue(DRONEAPP_CATALOGUE).keys()
     table = format_fit_table(summary)
     assert "6S" in table and "warning: 9S" in table and "0.991" in table
+
+
+@pytest.mark.parametrize("cell_voltage_V", [3.7, 4.2])
+def test_energy_density_config_keeps_the_stated_specific_energy(tmp_path, cell_voltage_V):
+    # a config's 130 Wh/kg is 130 Wh/kg at its own cell voltage (it used to be scaled by V/3.7)
+    from stagedrone_jax._resources import CONFIGS_DIR
+    from stagedrone_jax.io.builders import build_pack
+    from stagedrone_jax.io.config import load_config
+
+    text = (CONFIGS_DIR / "paper_7kg.toml").read_text()
+    text = text.replace(
+        'model = "paper"                # paper\'s W6 fit',
+        f'model = "energy_density"\nenergy_density_Wh_kg = 130.0\ncell_voltage_V = {cell_voltage_V}',
+    )
+    path = tmp_path / "ed.toml"
+    path.write_text(text)
+    pack = build_pack(load_config(path))
+    for cap in (1000.0, 16000.0):
+        energy_Wh = cap / 1000.0 * 6 * cell_voltage_V  # closed form: Ah x nominal volts
+        assert float(pack.mass_kg(cap)) == pytest.approx(energy_Wh / 130.0, rel=1e-12)
+        assert float(pack.specific_energy_Wh_per_kg(cap)) == pytest.approx(130.0, rel=1e-12)

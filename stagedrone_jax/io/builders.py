@@ -122,7 +122,10 @@ def build_pack(cfg: Config) -> battery_mod.PackMassModel:
     if b.model == "paper":
         pack = battery_mod.paper_pack_model(b.cells)
     elif b.model == "energy_density":
-        pack = battery_mod.energy_density_pack_model(b.energy_density_Wh_kg, cells=b.cells)
+        # the mass follows from the energy at the config's own cell voltage (not 3.7 V/cell)
+        pack = battery_mod.energy_density_pack_model(
+            b.energy_density_Wh_kg, cells=b.cells, cell_voltage_V=b.cell_voltage_V
+        )
     else:
         try:
             models = pack_files.load_models(b.model)
