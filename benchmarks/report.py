@@ -7,7 +7,9 @@ comparison. Explanations of the numbers live in NOTES.md, not here.
 
 from __future__ import annotations
 
+import json
 import math
+import pathlib
 
 from params import GOALS, PEAK_GFLOPS_PER_CORE
 
@@ -326,8 +328,98 @@ def _plain_table(out: dict) -> list[str]:
     return L
 
 
-def markdown(out: dict) -> str:
-    L = _header(out) + _goal_table(out) + _engine_table(out) + _scaling_table(out)
+CLI_ROWS = (  # (cli_latency.py name, shown, whether the one-design engine figure applies)
+    ("sweep_paper_7kg", "`stagedrone sweep configs/paper_7kg.toml`", True),
+    ("sweep_paper_15kg", "`stagedrone sweep configs/paper_15kg.toml`", True),
+    ("rotor", "`stagedrone rotor configs/paper_7kg.toml --rpm 3000`", False),
+    ("reproduce", "`stagedrone reproduce` (standard sections)", False),
+    ("optimize_small", "`stagedrone optimize` (small case: 4 stages, 20 steps)", False),
+    ("import_sweep", "`import stagedrone_jax.app.case` (the import floor)", False),
+)
+
+
+def _cli_wall(entry: dict, state: str) -> str:
+    st = entry.get(state) or entry.get("any") or {}
+    w = st.get("wall_s")
+    if not w:
+        return "failed" if st else "-"
+    spread = "" if w["min"] == w["max"] else f" ({fmt_s(w['min'])}-{fmt_s(w['max'])})"
+    return fmt_s(w["median"]) + spread
+
+
+def cli_latency_table(out: dict, path) -> list[str]:
+    """Engine time beside the user's wall time: "command | engine run (compiled) | whole
+    process, warm cache | whole process, cold cache", from ``path`` (cli_latency.json, written
+    by cli_latency.py) when it exists; nothing otherwise. Engine figures: the one-design
+    I = 1..I_max run and compile of this results.json."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        return []
+    cli = json.loads(path.read_text())
+    res, cm = cli["commands"], cli["machine"]
+    s64 = out["single"]["float64"]
+    M = out["params"]["max_stages"]
+    engine = (
+        f"{fmt_s(s64.get('run_median_s'))} (+ {fmt_s(s64.get('compile_s'))} compile), "
+        f"one design, I = 1..{M}"
+    )
+    L = [
+        "## Engine time vs the whole command",
+        "",
+        f"Whole process = wall time of the command as a user runs it (`{path.name}`, "
+        f"`python benchmarks/cli_latency.py{' --quick' if cli['params']['quick'] else ''}`, "
+        f"{cli['params']['repeats']} run(s), median (min-max); {cm['date_utc']}, load "
+        f"{cm['loadavg_start'][0]:.2f} at start). Warm cache = the persistent compilation cache "
+        "already holds the command's programs; cold = an empty cache folder.",
+        "",
+        "| command | engine run (compiled) | whole process, warm cache | "
+        "whole process, cold cache |",
+        "|---|---|---|---|",
+    ]
+    for name, shown, has_engine in CLI_ROWS:
+        if name not in res:
+            continue
+        e = res[name]
+        cold = _cli_wall(e, "cold") if "cold" in e else "same (no compile)"
+        warm = _cli_wall(e, "warm") + " (sources edited meanwhile: invalid)" * e.get(
+            "sources_changed", False
+        )
+        L.append(f"| {shown} | {engine if has_engine else '-'} | {warm} | {cold} |")
+    e15 = res.get("sweep_paper_15kg", {})
+    other = e15.get("warm_other", {}).get("wall_s")
+    warm, cold = (e15.get(k, {}).get("wall_s", {}).get("median") for k in ("warm", "cold"))
+    if other and warm and cold and not e15["warm_other"].get("sources_changed"):
+        served = abs(other["median"] - warm) < abs(other["median"] - cold)
+        L += [
+            "",
+            f"`sweep configs/paper_15kg.toml` with a cache warmed by paper_7kg only: "
+            f"{fmt_s(other['median'])} - "
+            + (
+                "served by paper_7kg's programs (same shapes, other numbers)."
+                if served
+                else "compiled again: paper_7kg's programs do not serve it."
+            ),
+        ]
+    eng = cli.get("engine") or {}
+    nc, wc = eng.get("no_cache", {}), eng.get("warm_cache", {})
+    if "compile_s" in nc:
+        warm = f", {fmt_s(wc['compile_s'])} from the warm cache" if "compile_s" in wc else ""
+        L += [
+            "",
+            f"Inside the command (`evaluate_sweep`, {nc['config']}, in-process, same run): "
+            f"imports {fmt_s(nc['import_s'])}, config + models {fmt_s(nc['config_and_models_s'])},"
+            f" trace + lower {fmt_s(nc['lower_s'])} (not cached), compile "
+            f"{fmt_s(nc['compile_s'])}{warm}, run {fmt_s(nc['run_median_s'])}.",
+        ]
+    return L + [""]
+
+
+def markdown(out: dict, cli_latency=None) -> str:
+    """RESULTS.md; ``cli_latency``: the path of a cli_latency.json to add beside the engine."""
+    L = _header(out) + _goal_table(out)
+    if cli_latency is not None:
+        L += cli_latency_table(out, cli_latency)
+    L += _engine_table(out) + _scaling_table(out)
     return "\n".join(L + _plain_table(out))
 
 

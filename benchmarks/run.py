@@ -237,7 +237,9 @@ def _summarise(p, out):
     out["op_count"] = ops
 
 
-def _write(out: dict, folder, plot: bool):
+def _write(out: dict, folder, plot: bool, cli_latency=None):
+    """results.json, RESULTS.md (+ scaling.png) in ``folder``; RESULTS.md also shows
+    ``cli_latency`` (default: folder/cli_latency.json, next to results.json) when it exists."""
     import report
 
     from stagedrone_jax.io.serialize import dumps_json
@@ -248,7 +250,8 @@ def _write(out: dict, folder, plot: bool):
     if plot:
         report.plot(out, folder / "scaling.png")
     atomic_write_text(folder / "results.json", dumps_json(report.clean(out)))
-    atomic_write_text(folder / "RESULTS.md", report.markdown(out))
+    cli = folder / "cli_latency.json" if cli_latency is None else cli_latency
+    atomic_write_text(folder / "RESULTS.md", report.markdown(out, cli_latency=cli))
 
 
 def main():
@@ -261,7 +264,8 @@ def main():
     )
     args = ap.parse_args()
     if args.render:
-        _write(json.loads(args.render.read_text()), args.out, plot=False)
+        cli = args.render.parent / "cli_latency.json"  # next to the results.json rendered
+        _write(json.loads(args.render.read_text()), args.out, plot=False, cli_latency=cli)
         return
     p = QUICK if args.quick else FULL
     if args.worker:

@@ -66,8 +66,8 @@ from stagedrone_jax.analyses import codesign as cd  # noqa: E402
 from stagedrone_jax.app import optimize as optimize_app  # noqa: E402
 from stagedrone_jax.app.reproduce import CONFIG_DIR  # noqa: E402
 from stagedrone_jax.cli import main as stagedrone  # noqa: E402
-from stagedrone_jax.io.builders import problem_from_config  # noqa: E402
 from stagedrone_jax.io.config import config_to_toml, load_config  # noqa: E402
+from stagedrone_jax.io.problem_builders import problem_from_config  # noqa: E402
 from stagedrone_jax.system.design import PropDesign, rotor_of  # noqa: E402
 
 SMALL = os.environ.get("STAGEDRONE_NOTEBOOK_SMALL", "") not in ("", "0")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import math
 import pathlib
 import sys
 
@@ -69,6 +70,7 @@ def cmd_rotor(args) -> int:
     import jax.numpy as jnp
 
     from stagedrone_jax.aero.bemt import BemtOptions, hover, hover_at_thrust
+    from stagedrone_jax.components.atmosphere import Atmosphere
     from stagedrone_jax.io.builders import build_polar, build_rotor
     from stagedrone_jax.io.config import load_config
     from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
@@ -79,11 +81,12 @@ def cmd_rotor(args) -> int:
         rotor = build_rotor(cfg)
         polar = build_polar(cfg)
         opts = BemtOptions(cfg.rotor.tip_loss, cfg.rotor.hub_loss, cfg.rotor.swirl)
+        sound_m_s = cfg.atmosphere.speed_of_sound_m_s
     else:
         if not (args.geometry and args.radius_m):
             raise UserError("rotor: give CONFIG, or --geometry FILE with --radius-m")
-        if not args.radius_m > 0:
-            raise UserError(f"--radius-m = {args.radius_m}: must be > 0")
+        if not (math.isfinite(args.radius_m) and args.radius_m > 0):
+            raise UserError(f"--radius-m = {args.radius_m}: must be finite and > 0")
         try:
             rotor = rotor_from_uiuc_file(
                 args.geometry, radius_m=args.radius_m, n_blades=args.blades
@@ -92,22 +95,47 @@ def cmd_rotor(args) -> int:
         except ValueError as exc:
             raise UserError(str(exc)) from None
         opts = BemtOptions()
+        sound_m_s = float(Atmosphere().speed_of_sound_m_s)
     rpms = args.rpm or []
     thrusts = args.thrust_N or []
     collectives = args.collective_deg or [0.0]
     if not rpms and not thrusts:
         raise UserError("rotor: give --rpm and/or --thrust-N operating points")
     for v in rpms + thrusts:
-        if not v > 0:
-            raise UserError(f"operating point {v}: RPM and thrust must be > 0")
-    at_rpm = jax.jit(lambda r, n: hover(r, polar, n, options=opts))
-    at_thrust = jax.jit(lambda r, t: hover_at_thrust(r, polar, t, options=opts))
+        if not (math.isfinite(v) and v > 0):
+            raise UserError(f"operating point {v}: RPM and thrust must be finite and > 0")
+    for c in collectives:
+        if not (math.isfinite(c) and abs(c) <= 90.0):
+            raise UserError(f"--collective-deg {c}: must be finite, within -90..90 deg")
+    # hover at tip Mach >= 1 is outside the model (incompressible blade elements, subsonic polars)
+    radius_m = float(rotor.radius_m)
+    rpm_limit = sound_m_s / radius_m * 60.0 / (2.0 * math.pi)  # tip Mach 1
+    mach_rule = (
+        f"R = {radius_m:g} m, speed of sound {sound_m_s:g} m/s; allowed: tip Mach "
+        f"= rpm * 2 pi / 60 * R / speed of sound < 1, i.e. rpm < {rpm_limit:.0f}"
+    )
+    for v in rpms:
+        if not v < rpm_limit:
+            raise UserError(
+                f"--rpm {v:g}: tip speed {v * 2.0 * math.pi / 60.0 * radius_m:.4g} m/s is tip "
+                f"Mach {v / rpm_limit:.4g} ({mach_rule})"
+            )
+    # inputs checked above: the compiled programs carry no run-time checks (cache-friendly)
+    at_rpm = jax.jit(lambda r, n: hover(r, polar, n, options=opts, check=False))
+    at_thrust = jax.jit(lambda r, t: hover_at_thrust(r, polar, t, options=opts, check=False))
     points = []
     for coll, (kind, value) in itertools.product(
         collectives, [("rpm", v) for v in rpms] + [("thrust", v) for v in thrusts]
     ):
         r = rotor.with_collective(coll)
         perf = at_rpm(r, jnp.asarray(value)) if kind == "rpm" else at_thrust(r, value)
+        if kind == "thrust" and not float(perf.rpm) < rpm_limit:
+            t_max = float(at_rpm(r, jnp.asarray(rpm_limit)).thrust_N)
+            raise UserError(
+                f"--thrust-N {value:g}: needs {float(perf.rpm):.4g} rpm, tip Mach "
+                f"{float(perf.rpm) / rpm_limit:.4g} ({mach_rule}); at collective {coll:g} deg "
+                f"this rotor makes about {t_max:.4g} N at tip Mach 1"
+            )
         points.append(
             {
                 "collective_deg": coll,
@@ -336,7 +364,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--radius-m", type=float, metavar="R", help="tip radius [m] (required with --geometry)"
     )
     r.add_argument(
-        "--blades", type=int, default=2, help="blade count [-] (with --geometry) [default: 2]"
+        "--blades",
+        type=_positive_int,
+        default=2,
+        help="blade count [-], a whole number >= 1 (with --geometry) [default: 2]",
     )
     r.add_argument(
         "--polar",

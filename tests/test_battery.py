@@ -263,7 +263,8 @@ def test_energy_density_config_keeps_the_stated_specific_energy(tmp_path, cell_v
     text = (CONFIGS_DIR / "paper_7kg.toml").read_text()
     text = text.replace(
         'model = "paper"                # paper\'s W6 fit',
-        f'model = "energy_density"\nenergy_density_Wh_kg = 130.0\ncell_voltage_V = {cell_voltage_V}',
+        'model = "energy_density"\nenergy_density_Wh_kg = 130.0\n'
+        f"cell_voltage_V = {cell_voltage_V}",
     )
     path = tmp_path / "ed.toml"
     path.write_text(text)

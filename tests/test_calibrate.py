@@ -13,9 +13,9 @@ import pytest
 from stagedrone_jax.analyses import calibration as C
 from stagedrone_jax.components.motor import EfficiencyTable, electrical_power_W
 from stagedrone_jax.components.rotor import parametric_rotor
-from stagedrone_jax.io.builders import calibration_model_from_config
 from stagedrone_jax.io.config import load_config
 from stagedrone_jax.io.motor_tables import mn7005_power_table
+from stagedrone_jax.io.problem_builders import calibration_model_from_config
 from stagedrone_jax.system.design import BladeShape, rotor_of
 
 REPO = pathlib.Path(__file__).resolve().parents[1]

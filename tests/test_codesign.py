@@ -211,3 +211,18 @@ def test_paper_7kg_codesign_confirmed_by_sweep(tmp_path):
     res = run_case(load_config(tmp_path / "optimized.toml"))
     assert res["feasible"] == [True]
     np.testing.assert_allclose(res["total_battery_mass_kg"][0], opt["total_battery_mass_kg"], 2e-6)
+
+
+def test_allocation_grid_needs_a_step_per_stage(tmp_path):
+    from stagedrone_jax._resources import CONFIGS_DIR
+    from stagedrone_jax.analyses.codesign import simplex_grid
+    from stagedrone_jax.io.config import ConfigError, load_config
+
+    assert simplex_grid(3, 3).tolist() == [[1 / 3, 1 / 3, 1 / 3]]
+    with pytest.raises(ValueError, match="resolution 2 < 3 stages"):
+        simplex_grid(3, 2)  # used to return an empty grid and crash later
+    text = (CONFIGS_DIR / "paper_7kg.toml").read_text()
+    path = tmp_path / "c.toml"
+    path.write_text(text + "\n[optimize]\ngrid_alloc_resolution = 2\n")
+    with pytest.raises(ConfigError, match="optimize.grid_alloc_resolution"):
+        load_config(path)

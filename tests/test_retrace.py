@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from stagedrone_jax._resources import CONFIGS_DIR
-from stagedrone_jax.analyses.case import evaluate_sweep
+from stagedrone_jax.analyses.case import _evaluate_sweep, evaluate_sweep
 from stagedrone_jax.analyses.uncertainty import _log_value_and_grad, elasticities
 from stagedrone_jax.components.pack import paper_pack_model
 from stagedrone_jax.io.builders import build_models, design_from_config
@@ -36,14 +36,14 @@ def test_evaluate_sweep_compiles_once_for_new_values(cfg):
     models = build_models(cfg)
     counts = jnp.asarray([1, 2])
     first = evaluate_sweep(models, 1.0, counts, mode="target", max_stages=MAX_STAGES)
-    size = evaluate_sweep._cache_size()
+    size = _evaluate_sweep._cache_size()
     results = [first]
     for m in _variants(models):
         results.append(evaluate_sweep(m, 1.0, counts, mode="target", max_stages=MAX_STAGES))
-        assert evaluate_sweep._cache_size() == size, "a new value retraced evaluate_sweep"
+        assert _evaluate_sweep._cache_size() == size, "a new value retraced evaluate_sweep"
     # the check above can fail: a new static size does compile again
     evaluate_sweep(models, 1.0, counts, mode="target", max_stages=MAX_STAGES + 1)
-    assert evaluate_sweep._cache_size() == size + 1
+    assert _evaluate_sweep._cache_size() == size + 1
     # and the variants really are other inputs
     masses = [float(r["total_battery_mass_kg"][1]) for r in results]
     assert len(set(masses)) == len(masses)

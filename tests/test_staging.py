@@ -23,6 +23,7 @@ from stagedrone_jax.components.rotor import parametric_rotor
 from stagedrone_jax.io.polar_files import load_polar
 from stagedrone_jax.numerics.units import G0
 from stagedrone_jax.system.staging import (
+    REASONS,
     StageStatus,
     SweepResult,
     best_index,
@@ -387,8 +388,12 @@ def test_reason_text_combines_bits():
         "battery budget exceeded; motor limit exceeded; rotor stall (blade loading above limit)"
     )
     assert reason_text(0) == ""
-    every = reason_text(63)
-    assert every.count("; ") == 5  # all six reasons
+    bits = [b for b in StageStatus if int(b)]  # the ten bits (OK = 0 is none)
+    assert len(bits) == 10
+    every = reason_text(sum(int(b) for b in bits))
+    assert every.count("; ") == len(bits) - 1  # every bit has its own text
+    assert len(set(REASONS.values())) == len(bits)
+    assert reason_text(int(StageStatus.NO_ROTOR_THRUST)) == "rotor makes no thrust"
 
 
 def test_infeasible_lane_keeps_neighbours_finite(case):

@@ -39,6 +39,7 @@ from jax import Array
 from stagedrone_jax.components.atmosphere import Atmosphere
 from stagedrone_jax.components.polar import Polar, lookup
 from stagedrone_jax.components.rotor import Rotor
+from stagedrone_jax.numerics.checks import finite_nonnegative, finite_positive, require
 from stagedrone_jax.numerics.rootfind import bracketed_root
 
 _EPS_ANGLE = 1e-6
@@ -60,6 +61,7 @@ class RotorStatus(enum.IntFlag):
     INFLOW_NOT_BRACKETED = 1
     NO_THRUST = 2
     RPM_NOT_BRACKETED = 4
+    NOT_MONOTONE = 8  # power curve only: thrust does not rise with rpm over the sampled range
 
 
 class RotorPerformance(eqx.Module):
@@ -173,14 +175,33 @@ def _element(theta, r, chord_R, n_blades, root_cutout, re_scale, polar: Polar, o
     )
 
 
+def checked_radius(rotor: Rotor) -> Rotor:
+    """``rotor`` after checking that its radius is finite and > 0 (ValueError when known now,
+    a run-time error of the compiled code when traced)."""
+    radius = require(rotor.radius_m, finite_positive, "radius_m", "must be finite and > 0 m")
+    if radius is rotor.radius_m:
+        return rotor
+    return eqx.tree_at(lambda r: r.radius_m, rotor, radius)
+
+
 def hover(
     rotor: Rotor,
     polar: Polar,
     rpm,
     atmosphere: Atmosphere | None = None,
     options: BemtOptions | None = None,
+    *,
+    check: bool = True,
 ) -> RotorPerformance:
-    """Hover performance of ``rotor`` at ``rpm`` (scalar; vmap for batches)."""
+    """Hover performance of ``rotor`` at ``rpm`` (scalar; vmap for batches).
+
+    ``check`` (default): ``rpm`` must be finite and >= 0 and the radius finite and > 0
+    (ValueError for values known now, a run-time error of the compiled code for traced ones;
+    :mod:`stagedrone_jax.numerics.checks`). ``check=False`` is for callers that checked at
+    their own edge."""
+    if check:
+        rotor = checked_radius(rotor)
+        rpm = require(rpm, finite_nonnegative, "rpm", "must be finite and >= 0 rev/min")
     atm = Atmosphere() if atmosphere is None else atmosphere
     opts = BemtOptions() if options is None else options
     rpm = jnp.asarray(rpm, rotor.radius_m.dtype)
@@ -240,20 +261,25 @@ def hover_at_thrust(
     *,
     rpm_guess=None,
     n_iter_rpm: int = 10,
+    check: bool = True,
 ) -> RotorPerformance:
     """Hover performance at the RPM that makes ``thrust_N`` (fixed pitch; RPM solved).
 
     The RPM root is bracketed in log(RPM) around the estimate from C_T at ``rpm_guess`` (default:
     a tip speed of 150 m/s); C_T varies with RPM only through Re, so a factor-2 bracket on RPM is
     ample. Differentiable by implicit differentiation. ``status`` gains NO_THRUST when the rotor
-    makes no positive thrust, RPM_NOT_BRACKETED if the bracket fails.
+    makes no positive thrust, RPM_NOT_BRACKETED if the bracket fails. ``check`` as for
+    :func:`hover` (``thrust_N`` finite and >= 0).
     """
+    if check:
+        rotor = checked_radius(rotor)
+        thrust_N = require(thrust_N, finite_nonnegative, "thrust_N", "must be finite and >= 0 N")
     atm = Atmosphere() if atmosphere is None else atmosphere
     dtype = rotor.radius_m.dtype
     thrust_N = jnp.asarray(thrust_N, dtype)
     if rpm_guess is None:
         rpm_guess = 150.0 / rotor.radius_m * 60.0 / (2.0 * jnp.pi)
-    ref = hover(rotor, polar, rpm_guess, atm, options)
+    ref = hover(rotor, polar, rpm_guess, atm, options, check=False)
     thrust_safe = jnp.maximum(thrust_N, 1e-12)
     ct_ref = jnp.where(ref.C_T > 0, ref.C_T, 1.0)
     omega_est = jnp.sqrt(thrust_safe / (atm.density_kg_m3 * jnp.pi * rotor.radius_m**4 * ct_ref))
@@ -261,11 +287,11 @@ def hover_at_thrust(
     x_est = jax.lax.stop_gradient(x_est)
 
     def residual(x):
-        t = hover(rotor, polar, jnp.exp(x), atm, options).thrust_N
+        t = hover(rotor, polar, jnp.exp(x), atm, options, check=False).thrust_N
         return t / thrust_safe - 1.0
 
     x, ok = bracketed_root(residual, x_est - 0.7, x_est + 0.7, n_iter_rpm)
-    perf = hover(rotor, polar, jnp.exp(x), atm, options)
+    perf = hover(rotor, polar, jnp.exp(x), atm, options, check=False)
     status = perf.status | jnp.where(ok, 0, int(RotorStatus.RPM_NOT_BRACKETED))
     status = status | jnp.where(ref.C_T > 0, 0, int(RotorStatus.NO_THRUST))
     return eqx.tree_at(lambda p: p.status, perf, status.astype(jnp.int32))

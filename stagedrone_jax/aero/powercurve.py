@@ -22,10 +22,11 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus, hover
+from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus, checked_radius, hover
 from stagedrone_jax.components.atmosphere import Atmosphere
 from stagedrone_jax.components.polar import Polar
 from stagedrone_jax.components.rotor import Rotor
+from stagedrone_jax.numerics.checks import finite_positive, require, require_ordered
 
 CT_MIN = 1e-8  # thrust coefficient below which a rotor counts as making no thrust (flying
 # rotors have C_T ~ 1e-3 to 2e-2; 1e-8 is far below any of them and far above rounding)
@@ -132,16 +133,27 @@ def power_curve(
     *,
     n_samples: int = 24,
     degree: int = 10,
+    check: bool = True,
 ) -> PowerCurve:
     """Sample hover BEMT over RPM so that the thrusts cover [thrust_lo_N, thrust_hi_N] and fit.
 
     The RPM span comes from C_T at a reference tip speed (C_T depends on RPM only through Re),
     widened by 25 % each way; RPM samples are Chebyshev-distributed in ln(RPM).
+
+    ``check`` (default): the bounds must be finite with 0 < thrust_lo_N <= thrust_hi_N, and the
+    radius finite and > 0 (ValueError for values known now, a run-time error of the compiled code
+    for traced ones; :mod:`stagedrone_jax.numerics.checks`). ``check=False`` is for callers that
+    checked at their own edge.
     """
+    if check:
+        rotor = checked_radius(rotor)
+        thrust_lo_N = require(thrust_lo_N, finite_positive, "thrust_lo_N", "must be finite, > 0 N")
+        thrust_hi_N = require(thrust_hi_N, finite_positive, "thrust_hi_N", "must be finite, > 0 N")
+        thrust_hi_N = require_ordered(thrust_lo_N, thrust_hi_N, "thrust_lo_N", "thrust_hi_N", " N")
     atm = Atmosphere() if atmosphere is None else atmosphere
     dtype = rotor.radius_m.dtype
     rpm_ref = 150.0 / rotor.radius_m * 60.0 / (2.0 * jnp.pi)
-    ref = hover(rotor, polar, rpm_ref, atm, options)
+    ref = hover(rotor, polar, rpm_ref, atm, options, check=False)
     # A rotor whose C_T is below CT_MIN makes no thrust (e.g. a symmetric section at zero pitch
     # gives C_T ~ 1e-100 from rounding): flagged NO_THRUST with a benign, zero-gradient curve.
     lifts = ref.C_T > CT_MIN
@@ -158,7 +170,7 @@ def power_curve(
     k = jnp.arange(n_samples, dtype=dtype)
     nodes = -jnp.cos(jnp.pi * (k + 0.5) / n_samples)  # Chebyshev nodes in (-1, 1), ascending
     rpms = jnp.exp(0.5 * (x_lo + x_hi) + 0.5 * (x_hi - x_lo) * nodes)
-    perf = jax.vmap(lambda n: hover(rotor, polar, n, atm, options))(rpms)
+    perf = jax.vmap(lambda n: hover(rotor, polar, n, atm, options, check=False))(rpms)
     thrust = perf.thrust_N
     good = (thrust > 0) & (perf.power_W > 0)
     monotone = jnp.all(jnp.diff(thrust) > 0)
@@ -174,8 +186,10 @@ def power_curve(
     V = _cheb_vander(u, degree)
     gram = V.T @ V + 1e-12 * jnp.eye(degree + 1, dtype=dtype)
     coef_p, coef_n = _spd_solve(gram, V.T @ jnp.stack([jnp.log(safe_p), jnp.log(rpms)], -1)).T
-    status = jnp.bitwise_or.reduce(perf.status) | jnp.where(ok, 0, int(RotorStatus.NO_THRUST))
-    status = status | jnp.where(lifts, 0, int(RotorStatus.NO_THRUST))
+    # each failure its own bit, so that a design is reported infeasible for the right reason
+    status = jnp.bitwise_or.reduce(perf.status)
+    status = status | jnp.where(lifts & jnp.all(good), 0, int(RotorStatus.NO_THRUST))
+    status = status | jnp.where(monotone, 0, int(RotorStatus.NOT_MONOTONE))
     return PowerCurve(
         log_thrust_lo=lo,
         log_thrust_hi=hi,

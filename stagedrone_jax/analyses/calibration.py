@@ -215,9 +215,9 @@ def predict(model: CalibrationModel, thrust_N):
     rotor = rotor_of(model.design, model.shape)
     polar = model.polar.with_cd_offset(model.cd_offset)
     thrust_N = jnp.asarray(thrust_N, float)
-    perf = jax.vmap(lambda t: hover_at_thrust(rotor, polar, t, model.atmosphere, model.options))(
-        thrust_N
-    )
+    perf = jax.vmap(
+        lambda t: hover_at_thrust(rotor, polar, t, model.atmosphere, model.options, check=False)
+    )(thrust_N)
     status = perf.status
     if model.motor == "constant":
         power = perf.power_W / model.efficiency  # == EfficiencyTable.constant(eta)

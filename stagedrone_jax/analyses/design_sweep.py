@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from stagedrone_jax.system.design import BladeShape, PropDesign, with_design
 from stagedrone_jax.system.models import Models, make_propulsion
-from stagedrone_jax.system.staging import SweepResult, sweep_max_endurance, sweep_target
+from stagedrone_jax.system.staging import (
+    SweepResult,
+    check_mode,
+    sweep_max_endurance,
+    sweep_target,
+)
 
 __all__ = ["sweep_design"]
 
@@ -17,17 +22,18 @@ def sweep_design(
     *,
     mode: str = "target",
     max_stages: int = 500,
+    check: bool = True,
 ) -> SweepResult:
     """Every stage count I = 1..max_stages for one design (plain pure function: vmap/grad it).
 
-    ``mode`` is "target" (needs ``target_h`` [h]; total pack mass per I) or "max_endurance"."""
-
+    ``mode`` is "target" (needs ``target_h`` [h]; total pack mass per I) or "max_endurance"
+    (anything else is a ValueError). ``check``: as for
+    :func:`~stagedrone_jax.system.staging.sweep_target` (``target_h`` finite and >= 0)."""
+    check_mode(mode)
+    if mode == "target" and target_h is None:
+        raise ValueError("target mode needs target_h")
     m = with_design(models, design, shape)
     prop = make_propulsion(m)
     if mode == "target":
-        if target_h is None:
-            raise ValueError("target mode needs target_h")
-        return sweep_target(target_h, m.vehicle, prop, max_stages)
-    if mode == "max_endurance":
-        return sweep_max_endurance(m.vehicle, prop, max_stages)
-    raise ValueError(f"mode must be 'target' or 'max_endurance', not {mode!r}")
+        return sweep_target(target_h, m.vehicle, prop, max_stages, check=check)
+    return sweep_max_endurance(m.vehicle, prop, max_stages)

@@ -36,9 +36,10 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from stagedrone_jax.analyses.design_sweep import sweep_design
+from stagedrone_jax.numerics.checks import finite_nonnegative, require
 from stagedrone_jax.system.design import BladeShape, PropDesign
 from stagedrone_jax.system.models import Models
-from stagedrone_jax.system.staging import SweepResult
+from stagedrone_jax.system.staging import SweepResult, check_mode, check_pack
 
 AXIS = "designs"
 
@@ -124,7 +125,9 @@ def _compiled(mesh: Mesh, mode: str, max_stages: int):
 
     def run(models, design, shape, target_h):
         return jax.vmap(
-            lambda d: sweep_design(models, d, shape, target_h, mode=mode, max_stages=max_stages)
+            lambda d: sweep_design(
+                models, d, shape, target_h, mode=mode, max_stages=max_stages, check=False
+            )
         )(design)
 
     return jax.jit(run, out_shardings=batched)
@@ -155,8 +158,12 @@ def sharded_sweep(
     Returns:
         A :class:`SweepResult` with a leading design axis (n, max_stages).
     """
-    if mode == "target" and target_h is None:
-        raise ValueError("target mode needs target_h")
+    check_mode(mode)
+    if mode == "target":
+        if target_h is None:
+            raise ValueError("target mode needs target_h")
+        require(target_h, finite_nonnegative, "target_h", "must be finite and >= 0 h")
+    check_pack(models.pack)
     mesh = design_mesh() if mesh is None else mesh
     padded, n = pad_designs(design, mesh.devices.size)
     replicated = NamedSharding(mesh, P())

@@ -36,9 +36,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from stagedrone_jax.numerics.checks import finite_nonnegative, require
 from stagedrone_jax.system.design import with_design
 from stagedrone_jax.system.models import Models, make_propulsion
-from stagedrone_jax.system.staging import max_endurance_mode, target_mode
+from stagedrone_jax.system.staging import check_mode, check_pack, max_endurance_mode, target_mode
 
 __all__ = [
     "DEFAULT_SPREADS",
@@ -102,14 +103,19 @@ def monte_carlo_arrays(
 ):
     """(value, status) arrays of shape (n_samples, len(counts)) for the given stage counts.
 
-    value: total pack mass [kg] (target mode) or endurance [h] (max-endurance mode)."""
+    value: total pack mass [kg] (target mode) or endurance [h] (max-endurance mode). A ``mode``
+    other than "target" / "max_endurance" is a ValueError (at trace time); the values are
+    checked by :func:`monte_carlo`, before the compiled call."""
+    check_mode(mode)
 
     def one(sample):
         m = _sample_models(models, sample["motor_factor"], sample["cd_factor"])
         prop = make_propulsion(m)
         off = sample["pack_offset_kg"]
         if mode == "target":
-            fn = lambda n: target_mode(target_h, n, m.vehicle, prop, max_stages, off)  # noqa: E731
+            fn = lambda n: target_mode(  # noqa: E731
+                target_h, n, m.vehicle, prop, max_stages, off, check=False
+            )
         else:
             fn = lambda n: max_endurance_mode(n, m.vehicle, prop, max_stages, 40, off)  # noqa: E731
         return jax.vmap(fn)(counts)
@@ -124,6 +130,7 @@ def summarize_monte_carlo(values, status, counts, mode: str, target_min: float |
     when it is feasible (packs within the budget). Max-endurance mode: quantiles of the endurance
     [min] over the feasible samples; a sample meets the target when it is feasible and reaches
     ``target_min`` (None: no probability is given)."""
+    check_mode(mode)
     values = np.asarray(values, float)
     status = np.asarray(status, int)
     feasible = status == 0
@@ -179,7 +186,12 @@ def monte_carlo(
     """Run and summarise a Monte Carlo (see the module docstring); JSON-ready dict.
 
     ``counts`` defaults to every I = 1..max_stages; ``target_min`` to ``target_h`` in minutes in
-    target mode."""
+    target mode. ValueError for a ``mode`` other than "target" / "max_endurance", a ``target_h``
+    that is not finite and >= 0 (target mode) or a pack model that cannot describe real packs."""
+    check_mode(mode)
+    if mode == "target":
+        require(target_h, finite_nonnegative, "target_h", "must be finite and >= 0 h")
+    check_pack(models.pack)
     spreads = {**DEFAULT_SPREADS, **(spreads or {})}
     if n_samples < 1:
         raise ValueError(f"n_samples = {n_samples}: must be >= 1")
@@ -309,6 +321,7 @@ def _apply_scales(models: Models, design, shape, s: dict) -> tuple[Models, objec
 
 
 def _inputs_for(models: Models, design, mode: str) -> list[str]:
+    check_mode(mode)
     names = []
     lo = models.losses
     skip_zero = {
@@ -337,13 +350,16 @@ def elasticity_function(
 ):
     """``(f, names)``: ``f(scales)`` = ln(value) of ``n_stages`` uniform stages, with every input
     multiplied by its scale (all 1 = nominal); ``jax.grad(f)`` at ones gives the elasticities."""
+    check_mode(mode)
     names = _inputs_for(models, design, mode) if names is None else list(names)
 
     def f(scales):
         m, s_target = _apply_scales(models, design, shape, scales)
         prop = make_propulsion(m)
         if mode == "target":
-            total, _ = target_mode(target_h * s_target, n_stages, m.vehicle, prop, n_stages)
+            total, _ = target_mode(
+                target_h * s_target, n_stages, m.vehicle, prop, n_stages, check=False
+            )
             return jnp.log(total)
         e_h, _ = max_endurance_mode(n_stages, m.vehicle, prop, n_stages)
         return jnp.log(e_h)

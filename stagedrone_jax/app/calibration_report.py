@@ -22,9 +22,10 @@ from stagedrone_jax.analyses.calibration import (
     with_values,
 )
 from stagedrone_jax.components.motor import PowerTable
-from stagedrone_jax.io.builders import build_models, calibration_model_from_config
+from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import Config, load_config
 from stagedrone_jax.io.motor_tables import load_power_table, mn7005_power_table
+from stagedrone_jax.io.problem_builders import calibration_model_from_config
 from stagedrone_jax.numerics.units import G0
 
 #: Supply voltage of the MN7005 test [V]: 6S; the data README compares the table with the

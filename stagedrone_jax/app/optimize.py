@@ -31,9 +31,9 @@ from stagedrone_jax.analyses.codesign import (
     initial_state,
     optimize,
 )
-from stagedrone_jax.app.plots import pyplot
-from stagedrone_jax.io.builders import problem_from_config
+from stagedrone_jax.app.plots import new_figure
 from stagedrone_jax.io.config import config_to_toml
+from stagedrone_jax.io.problem_builders import problem_from_config
 from stagedrone_jax.io.serialize import dumps_json
 from stagedrone_jax.io.writer import atomic_write, atomic_write_text, save_figure
 from stagedrone_jax.system.staging import reason_text
@@ -457,9 +457,8 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
 
 def plot_convergence(problem: CodesignProblem, results: dict, path, doc) -> None:
     """Objective and constraint violation vs step (best start per stage count), atomically."""
-    plt = pyplot()
     path = pathlib.Path(path)
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig, (ax1, ax2) = new_figure(2, 1, figsize=(7, 6), sharex=True)
     for c, (name, res) in zip(("C0", "C1"), results.items(), strict=False):
         ho = np.asarray(res.history_obj)
         hv = np.asarray(res.history_violation)
@@ -483,10 +482,7 @@ def plot_convergence(problem: CodesignProblem, results: dict, path, doc) -> None
     ax2.set_ylabel("largest constraint violation")
     ax2.grid(alpha=0.3, which="both")
     ax2.legend(fontsize=8)
-    try:
-        save_figure(fig, path, dpi=110, bbox_inches="tight")
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
 
 
 def codesign_case(cfg, out_dir=None, *, progress: bool = False, **optimize_overrides) -> dict:

@@ -1,7 +1,8 @@
 """Figures of a case: power vs time, the stage-count sweep, Monte Carlo bands.
 
-matplotlib is imported on first use (the Agg backend, no display), not when this module loads:
-a command that writes no figure never pays for it.
+matplotlib is imported on first use, and only its object-oriented core (a ``Figure`` on an Agg
+canvas, no pyplot, no global state, no display): a command that writes no figure never pays for
+it, and one that does skips pyplot's import.
 """
 
 from __future__ import annotations
@@ -12,20 +13,18 @@ import numpy as np
 
 from stagedrone_jax.io.writer import save_figure
 
-__all__ = ["plot_case", "plot_uncertainty", "pyplot"]
+__all__ = ["new_figure", "plot_case", "plot_uncertainty"]
 
 
-def pyplot():
-    """matplotlib.pyplot on the Agg backend (imported here, on first use)."""
-    import matplotlib
+def new_figure(nrows: int = 1, ncols: int = 1, **subplots_kw):
+    """(figure, axes) on an Agg canvas, like ``pyplot.subplots`` (``figsize`` etc. accepted)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-_pyplot = pyplot
+    fig_kw = {k: subplots_kw.pop(k) for k in ("figsize", "dpi", "layout") if k in subplots_kw}
+    fig = Figure(**fig_kw)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, **subplots_kw)
 
 
 def _save(fig, path: pathlib.Path) -> pathlib.Path:
@@ -35,10 +34,9 @@ def _save(fig, path: pathlib.Path) -> pathlib.Path:
 def plot_case(doc, out_dir) -> list[pathlib.Path]:
     """Required power vs time for the plotted stage counts (paper Figs 9, 12, 13) and total
     battery mass vs stage count (Fig 10). Written atomically (temp file + rename)."""
-    plt = _pyplot()
     out_dir = pathlib.Path(out_dir)
     written = []
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = new_figure(figsize=(7, 4.2))
     for n, rows in doc["power_vs_time"].items():
         t, p = [], []
         for row in rows:
@@ -54,9 +52,8 @@ def plot_case(doc, out_dir) -> list[pathlib.Path]:
     ax.grid(alpha=0.3)
     ax.legend()
     written.append(_save(fig, out_dir / "power_vs_time.png"))
-    plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = new_figure(figsize=(7, 4.2))
     counts = np.asarray(doc["stage_counts"])
     feas = np.asarray(doc["feasible"])
     if doc["mode"] == "max_endurance":
@@ -77,7 +74,6 @@ def plot_case(doc, out_dir) -> list[pathlib.Path]:
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     written.append(_save(fig, out_dir / "battery_mass_vs_stages.png"))
-    plt.close(fig)
     if doc.get("uncertainty"):
         mc = doc["uncertainty"]
         key = "endurance_min" if mc["quantity"] == "endurance_min" else "total_battery_mass_kg"
@@ -96,13 +92,12 @@ def plot_case(doc, out_dir) -> list[pathlib.Path]:
 def plot_uncertainty(mc: dict, nominal: dict | None, title: str, path) -> object:
     """Median and 5-95 % band of the Monte Carlo quantity vs stage count, with the probability
     of meeting the target on a second axis. Written atomically."""
-    plt = _pyplot()
     counts = np.asarray(mc["stage_counts"])
 
     def arr(key):
         return np.array([np.nan if v is None else v for v in mc[key]], float)
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = new_figure(figsize=(7, 4.2))
     ax.fill_between(counts, arr("p05"), arr("p95"), color="C0", alpha=0.25, label="5-95 %")
     ax.plot(counts, arr("p50"), color="C0", lw=1.4, label="median")
     if nominal is not None:
@@ -126,5 +121,4 @@ def plot_uncertainty(mc: dict, nominal: dict | None, title: str, path) -> object
     ax.legend(loc="upper left")
     ax.set_title(f"{title}: Monte Carlo, {mc['samples']} samples")
     out = save_figure(fig, path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
     return out

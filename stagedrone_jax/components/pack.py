@@ -42,8 +42,10 @@ import math
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
+from stagedrone_jax.numerics.checks import concrete
 from stagedrone_jax.numerics.units import as_float as _f
 
 __all__ = [
@@ -53,6 +55,7 @@ __all__ = [
     "AbstractPackModel",
     "PackMassModel",
     "energy_density_pack_model",
+    "pack_model_problem",
     "paper_pack_model",
     "paper_source",
 ]
@@ -156,6 +159,34 @@ class PackMassModel(AbstractPackModel):
     r2: Array = eqx.field(converter=_f)
     cells: Array = eqx.field(converter=_f, default=6)
 
+    def __check_init__(self):
+        """Values known at construction must be numbers a pack model can hold (traced values are
+        not checked here). Whether the model describes real packs (:func:`pack_model_problem`)
+        is checked where a model is used: a catalogue fit may be unphysical for a cell count
+        with few packs and is still a result."""
+        for name in ("a_kg_per_mAh2", "b_kg_per_mAh", "c_kg", "cell_voltage_V", "cells"):
+            v = concrete(getattr(self, name))
+            if v is not None and not np.all(np.isfinite(v)):
+                raise ValueError(f"PackMassModel: {name} = {_first_bad(v)}: must be finite")
+        v = concrete(self.cell_voltage_V)
+        if v is not None and not np.all(v > 0):
+            raise ValueError(f"PackMassModel: cell_voltage_V = {_first_bad(v)}: must be > 0")
+        v = concrete(self.cells)
+        if v is not None and not np.all((v >= 1) & (v == np.round(v))):
+            raise ValueError(f"PackMassModel: cells = {_first_bad(v)}: must be a whole number >= 1")
+        rng = concrete(self.capacity_range_mAh)
+        if rng is not None:
+            if rng.ndim < 1 or rng.shape[-1] != 2:
+                raise ValueError(
+                    f"PackMassModel: capacity_range_mAh must be (low, high), got shape {rng.shape}"
+                )
+            lo, hi = rng[..., 0], rng[..., 1]
+            if not np.all(np.isfinite(lo) & (lo >= 0) & ~np.isnan(hi) & (hi >= lo)):
+                raise ValueError(
+                    f"PackMassModel: capacity_range_mAh = {rng.tolist()}: needs a finite "
+                    "low end >= 0 and a high end >= the low end (inf = unbounded)"
+                )
+
     def mass_kg(self, capacity_mAh) -> Array:
         """Pack mass [kg] at capacity ``capacity_mAh`` [mAh] (broadcasts)."""
         return _quad_mass(self.a_kg_per_mAh2, self.b_kg_per_mAh, self.c_kg, capacity_mAh)
@@ -169,6 +200,45 @@ class PackMassModel(AbstractPackModel):
         parabola's maximum, returns the capacity at the maximum, ``-b / (2 a)``.
         """
         return _quad_inverse(self.a_kg_per_mAh2, self.b_kg_per_mAh, self.c_kg, mass_kg)
+
+
+def _first_bad(v) -> str:
+    v = np.asarray(v)
+    return f"{v.item():g}" if v.ndim == 0 else str(v.tolist())
+
+
+def pack_model_problem(model: AbstractPackModel) -> str | None:
+    """Why a pack model cannot describe real packs, or None (also when its values are traced).
+
+    A :class:`PackMassModel` must have a linear term ``b > 0`` [kg/mAh], a capacity-independent
+    mass ``c >= 0`` [kg] (a negative one makes small packs weigh less than nothing) and a mass
+    that increases over its capacity range (``2 a C + b > 0`` at both ends; an unbounded range
+    needs ``a >= 0``). The message names the field, its value and what is allowed."""
+    if not isinstance(model, PackMassModel):
+        return None
+    a, b, c, rng = (
+        concrete(x)
+        for x in (model.a_kg_per_mAh2, model.b_kg_per_mAh, model.c_kg, model.capacity_range_mAh)
+    )
+    if any(x is None for x in (a, b, c, rng)):
+        return None
+    if not np.all(b > 0):
+        return f"b_kg_per_mAh = {_first_bad(b)}: the linear term must be > 0 kg/mAh"
+    if not np.all(c >= 0):
+        return (
+            f"c_kg = {_first_bad(c)}: the capacity-independent mass must be >= 0 kg "
+            "(a negative one gives packs of negative mass)"
+        )
+    lo, hi = rng[..., 0], rng[..., 1]
+    with np.errstate(invalid="ignore"):  # inf * 0 where a = 0 on an unbounded range
+        slope_hi = np.where(a == 0, b, 2.0 * a * hi + b)
+    slope_lo = 2.0 * a * lo + b
+    if not np.all((slope_lo > 0) & (slope_hi > 0)):
+        return (
+            f"a_kg_per_mAh2 = {_first_bad(a)}: the mass must increase with capacity over "
+            f"capacity_range_mAh = {rng.tolist()} (2 a C + b > 0 at both ends)"
+        )
+    return None
 
 
 def paper_pack_model(cells: int) -> PackMassModel:

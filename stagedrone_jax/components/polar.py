@@ -18,6 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from stagedrone_jax.numerics.checks import concrete, describe
+
 
 class Polar(eqx.Module):
     """Lift/drag table over a uniform, periodic alpha grid and a uniform log10(Re) grid.
@@ -34,6 +36,29 @@ class Polar(eqx.Module):
     cd: Array
     log10_re_min: Array
     dlog10_re: Array
+
+    def __check_init__(self):
+        """Values known at construction must be a drag polar: cl finite, cd finite and >= 0 (a
+        negative drag would give a rotor more than ideal efficiency), a finite Re grid with
+        positive spacing (traced values are not checked here)."""
+        rules = (
+            ("cl", np.isfinite, "must be finite"),
+            ("cd", lambda v: np.isfinite(v) & (v >= 0), "drag must be finite and >= 0"),
+            ("log10_re_min", np.isfinite, "must be finite"),
+            ("dlog10_re", lambda v: np.isfinite(v) & (v > 0), "must be finite and > 0"),
+        )
+        for name, ok, allowed in rules:
+            v = concrete(getattr(self, name))
+            if v is not None:
+                good = np.asarray(ok(v))
+                if not good.all():
+                    raise ValueError(f"Polar: {name} = {describe(v, good)}: {allowed}")
+        cl, cd = concrete(self.cl), concrete(self.cd)
+        if cl is not None and cd is not None and (cl.ndim < 2 or cl.shape != cd.shape):
+            raise ValueError(
+                f"Polar: cl and cd must be (n_re, n_alpha) tables of one shape, got {cl.shape} "
+                f"and {cd.shape}"
+            )
 
     @property
     def n_alpha(self) -> int:

@@ -25,6 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from stagedrone_jax.numerics.checks import concrete, describe
+
 
 class Rotor(eqx.Module):
     """A rotor at its radial stations (all lengths relative to the radius unless named ``_m``).
@@ -46,6 +48,33 @@ class Rotor(eqx.Module):
     chord_R: Array
     theta_rad: Array
     root_cutout: Array
+
+    def __check_init__(self):
+        """Values known at construction must describe a rotor (traced values are not checked
+        here; :func:`stagedrone_jax.aero.bemt.hover` checks the radius at run time)."""
+        rules = (
+            ("radius_m", lambda v: np.isfinite(v) & (v > 0), "must be finite and > 0 m"),
+            (
+                "n_blades",
+                lambda v: np.isfinite(v) & (v >= 1) & (v == np.round(v)),
+                "must be a whole number >= 1",
+            ),
+            ("chord_R", lambda v: np.isfinite(v) & (v > 0), "chord c/R must be finite and > 0"),
+            ("r_R", lambda v: np.isfinite(v) & (v >= 0) & (v <= 1), "must be finite, in [0, 1]"),
+            ("weight_R", np.isfinite, "must be finite"),
+            ("theta_rad", np.isfinite, "blade pitch must be finite"),
+            (
+                "root_cutout",
+                lambda v: np.isfinite(v) & (v >= 0) & (v < 1),
+                "must be finite, in [0, 1)",
+            ),
+        )
+        for name, ok, allowed in rules:
+            v = concrete(getattr(self, name))
+            if v is not None:
+                good = np.asarray(ok(v))
+                if not good.all():
+                    raise ValueError(f"Rotor: {name} = {describe(v, good)}: {allowed}")
 
     @property
     def n_stations(self) -> int:

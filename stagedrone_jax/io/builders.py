@@ -6,15 +6,9 @@ import pathlib
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
 from stagedrone_jax.aero.bemt import BemtOptions
-from stagedrone_jax.analyses.calibration import (
-    MN7005_KV_RPM_PER_V,
-    PARAMETERS,
-    PROP_24IN_RADIUS_M,
-    CalibrationModel,
-)
-from stagedrone_jax.analyses.codesign import CodesignProblem, make_problem
 from stagedrone_jax.components import motor as motor_mod
 from stagedrone_jax.components import pack as battery_mod
 from stagedrone_jax.components.atmosphere import Atmosphere
@@ -63,6 +57,15 @@ def build_polar(cfg: Config) -> Polar:
     except ValueError as exc:  # includes PolarFileError
         raise _err(cfg, "rotor.airfoil", f"rotor.airfoil = {cfg.rotor.airfoil!r}: {exc}") from None
     if cfg.rotor.cd_offset:
+        lowest = float(np.min(np.asarray(polar.cd)))
+        if lowest + cfg.rotor.cd_offset < 0:
+            raise _err(
+                cfg,
+                "rotor.cd_offset",
+                f"rotor.cd_offset = {cfg.rotor.cd_offset:g}: makes the drag of polar "
+                f"{cfg.rotor.airfoil!r} negative (its smallest cd is {lowest:g}); allowed: "
+                f">= {-lowest:g} for this polar",
+            )
         polar = polar.with_cd_offset(cfg.rotor.cd_offset)
     return polar
 
@@ -139,6 +142,13 @@ def build_pack(cfg: Config) -> battery_mod.PackMassModel:
                 f"{sorted(models)} cells only",
             )
         pack = models[b.cells]
+        problem = battery_mod.pack_model_problem(pack)
+        if problem is not None:
+            raise _err(
+                cfg,
+                "battery.model",
+                f"battery.model = {b.model!r}: model '{b.cells}': {problem}",
+            )
     return eqx.tree_at(lambda p: p.cell_voltage_V, pack, jnp.asarray(b.cell_voltage_V, float))
 
 
@@ -229,59 +239,3 @@ def build_spreads(cfg) -> dict:
         "battery_residual_correlation": u.battery_residual_correlation,
         "cd_rel_std": u.cd_rel_std,
     }
-
-
-def problem_from_config(cfg, **overrides) -> CodesignProblem:
-    """The co-design problem of a config (its ``[optimize]`` section; keyword overrides win)."""
-    opt = cfg.optimize
-    models = build_models(cfg)
-    design, shape = design_from_config(cfg)
-    kw = dict(
-        mode=cfg.mission.mode,
-        target_h=(cfg.mission.endurance_target_min or 0.0) / 60.0,
-        max_stages=opt.max_stages,
-        max_radius_m=opt.max_radius_m,
-        min_radius_m=opt.min_radius_m,
-        solidity_range=tuple(opt.solidity_range),
-        twist_range_deg=tuple(opt.twist_range_deg),
-        pitch_range_deg=tuple(opt.pitch_range_deg),
-        max_tip_mach=opt.max_tip_mach,
-    )
-    kw.update(overrides)
-    return make_problem(models, shape, design, **kw)
-
-
-def calibration_model_from_config(
-    cfg, *, motor: str = "constant", radius_m=PROP_24IN_RADIUS_M, kv_rpm_per_V=MN7005_KV_RPM_PER_V
-) -> CalibrationModel:
-    """The calibration model of a config's parametric rotor, polar, air and pack voltage.
-
-    ``radius_m`` replaces the config's radius (default: the 24 in test propeller, 0.3048 m;
-    None keeps the config's). The config's motor efficiency (constant model) and circuit values
-    are the start values; unstated circuit values start at :data:`PARAMETERS` defaults."""
-    if motor not in ("constant", "circuit"):
-        raise ValueError(f"motor must be 'constant' or 'circuit', not {motor!r}")
-    models = build_models(cfg)
-    design, shape = design_from_config(cfg)
-    if radius_m is not None:
-        design = eqx.tree_at(lambda d: d.radius_m, design, jnp.asarray(radius_m, float))
-    m = cfg.motor
-    # build_models already applied rotor.cd_offset to the polar: the model's own offset starts 0
-    eta = m.efficiency * m.efficiency_scale if m.model == "constant" else 0.85
-    f = lambda x: jnp.asarray(x, float)  # noqa: E731
-    return CalibrationModel(
-        design=design,
-        shape=shape,
-        polar=models.polar,
-        atmosphere=models.atmosphere,
-        options=models.options,
-        cd_offset=f(0.0),
-        efficiency=f(min(eta, 1.0)),
-        kv_rpm_per_V=f(m.kv_rpm_per_V or kv_rpm_per_V),
-        resistance_ohm=f(
-            PARAMETERS["resistance_ohm"].default if m.resistance_ohm is None else m.resistance_ohm
-        ),
-        no_load_current_A=f(m.no_load_current_A or PARAMETERS["no_load_current_A"].default),
-        voltage_V=f(cfg.battery.nominal_voltage_V),
-        motor=motor,
-    )

@@ -83,6 +83,9 @@ def enable_compilation_cache(path: pathlib.Path | str | None = "env") -> pathlib
     # every program counts: the small ones add up to most of a command's compile time
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # JAX would otherwise put its (GPU-only) XLA autotune cache folders, named after this
+    # folder, into every key: a moved or copied cache would then miss every entry
+    jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
     if not isinstance(warnings.showwarning, _DamagedEntryNotice):
         warnings.showwarning = _DamagedEntryNotice(folder)
     return folder

@@ -15,15 +15,36 @@ class GeometryFileError(ValueError):
     """A blade geometry file could not be read; the message names the file and line."""
 
 
+#: (column, rule, what is allowed) per column of a geometry file, checked row by row
+_COLUMNS = (
+    ("r/R", lambda v: np.isfinite(v) & (v >= 0) & (v <= 1.0 + 1e-9), "must be finite, in [0, 1]"),
+    (
+        "c/R",
+        lambda v: np.isfinite(v) & (v > 0) & (v <= 1.0),
+        "the chord must be finite and 0 < c/R <= 1 (a chord longer than the radius is no blade)",
+    ),
+    (
+        "beta",
+        lambda v: np.isfinite(v) & (np.abs(v) <= 90.0),
+        "the blade pitch must be finite, within -90..90 deg",
+    ),
+)
+
+
 def read_uiuc_geometry(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a UIUC Propeller Data Site geometry file: header ``r/R c/R beta``, then rows.
 
     Returns (r_R, c_R, beta_deg). Windows line ends are accepted. Source of the format:
     Brandt, Deters, Ananda, Dantsker & Selig, UIUC Propeller Data Site.
+
+    Raises:
+        GeometryFileError: naming the file, line and column: a row that is not three numbers,
+            fewer than 3 stations, r/R outside [0, 1] or not strictly increasing, a chord c/R
+            outside (0, 1], a pitch beta outside -90..90 deg, or any value not finite.
     """
     path = pathlib.Path(path)
     try:
-        lines = path.read_text().splitlines()
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
     except OSError as exc:
         raise GeometryFileError(f"{path}: cannot read blade geometry file ({exc})") from None
     rows, linenos = [], []
@@ -43,17 +64,20 @@ def read_uiuc_geometry(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if len(rows) < 3:
         raise GeometryFileError(f"{path}: needs at least 3 stations, found {len(rows)}")
     arr = np.array(rows)
-    bad = np.nonzero(
-        ~np.isfinite(arr).all(axis=1)
-        | (arr[:, 0] < 0)
-        | (arr[:, 0] > 1.0 + 1e-9)
-        | np.concatenate([[False], np.diff(arr[:, 0]) <= 0])
-    )[0]
+    for j, (name, ok, allowed) in enumerate(_COLUMNS):
+        with np.errstate(invalid="ignore"):
+            bad = np.nonzero(~ok(arr[:, j]))[0]
+        if bad.size:
+            i = int(bad[0])
+            raise GeometryFileError(
+                f"{path}, line {linenos[i]}: column {name} = {arr[i, j]:g}: {allowed}"
+            )
+    bad = np.nonzero(np.diff(arr[:, 0]) <= 0)[0]
     if bad.size:
-        i = int(bad[0])
+        i = int(bad[0]) + 1
         raise GeometryFileError(
-            f"{path}, line {linenos[i]}: r/R = {arr[i, 0]:g}: r/R must be finite and increase "
-            "strictly within [0, 1]"
+            f"{path}, line {linenos[i]}: column r/R = {arr[i, 0]:g}: r/R must increase strictly "
+            f"(the line before has {arr[i - 1, 0]:g})"
         )
     return arr[:, 0], arr[:, 1], arr[:, 2]
 
@@ -67,6 +91,10 @@ def _is_number(text: str) -> bool:
 
 
 def rotor_from_uiuc_file(path, *, radius_m, n_blades=2, n_stations: int = 24) -> Rotor:
-    """Read a UIUC geometry file and build the :class:`Rotor`."""
+    """Read a UIUC geometry file and build the :class:`Rotor`.
+
+    Raises :class:`GeometryFileError` for the file (see :func:`read_uiuc_geometry`) and
+    ValueError for a radius that is not finite and > 0 or a blade count that is not a whole
+    number >= 1."""
     r, c, b = read_uiuc_geometry(path)
     return tabulated_rotor(r, c, b, radius_m=radius_m, n_blades=n_blades, n_stations=n_stations)

@@ -96,12 +96,17 @@ def load_efficiency_table(path, **limits) -> EfficiencyTable:
     """Read an efficiency table CSV: thrust (``thrust_N``, ``thrust_g`` or ``thrust_kg``) and
     ``efficiency`` (fraction) or ``efficiency_pct`` (percent). Rows are sorted by thrust.
     ``limits``: ``max_current_A`` etc. Raises :class:`MotorTableError` naming file and line."""
-    path, _, vcol, T, eta, L = _read_table(
+    path, tcol, vcol, T, eta, L = _read_table(
         path, {"efficiency": 1.0, "efficiency_pct": 0.01}, "motor efficiency table"
     )
     bad = np.nonzero(~((eta > 0) & (eta <= 1)))[0]
     if bad.size:
         raise MotorTableError(f"{path}:{L[bad[0]]}: column {vcol!r}: efficiency not in (0, 1]")
+    bad = np.nonzero(~(T >= 0))[0]
+    if bad.size:
+        raise MotorTableError(
+            f"{path}:{L[bad[0]]}: column {tcol!r}: thrust {T[bad[0]]:g} N: expected >= 0"
+        )
     return EfficiencyTable(thrust_N=T, efficiency=eta, **limits)
 
 
@@ -155,6 +160,18 @@ def current_fit_entries(path=TMOTOR_CURRENT_FITS) -> list[dict]:
                 )
             except (KeyError, TypeError, ValueError) as e:
                 raise MotorTableError(f"{path}:{lineno}: bad current-fit row ({e!r})") from e
+            row = out[-1]
+            for col, ok, allowed in (
+                ("motor_mass_g", row["motor_mass_g"] > 0, "expected > 0"),
+                ("cells", row["cells"] >= 1, "expected a whole number >= 1"),
+                ("a_A_per_kg2", math.isfinite(row["a_A_per_kg2"]), "expected a finite number"),
+                ("b_A_per_kg", math.isfinite(row["b_A_per_kg"]), "expected a finite number"),
+                ("max_thrust_kg", row["max_thrust_kg"] > 0, "expected > 0"),
+            ):
+                if not (ok and math.isfinite(float(row[col]))):
+                    raise MotorTableError(
+                        f"{path}:{lineno}: column {col!r} = {row[col]!r}: {allowed}"
+                    )
     return out
 
 

@@ -217,41 +217,117 @@ def save_models(
     return path
 
 
+def _field(d: Mapping, name: str, where: str, *, default=None, rule=None, allowed=""):
+    """One number of a model entry: finite (null -> ``default`` where one is given), and
+    ``rule(value)`` True; ValueError naming the file, the model, the field and the value."""
+    if name not in d:
+        if default is None:
+            raise ValueError(f"{where}: missing field {name!r}")
+        return default
+    x = d[name]
+    if x is None and default is not None:
+        return default
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise ValueError(f"{where}: {name} = {x!r}: expected a number")
+    v = float(x)
+    if not math.isfinite(v) or (rule is not None and not rule(v)):
+        need = f"must be finite{', ' + allowed if allowed else ''}"
+        raise ValueError(f"{where}: {name} = {x!r}: {need}")
+    return v
+
+
 def load_models(path) -> dict[int, PackMassModel]:
     """Read models written by :func:`save_models` (cells -> :class:`PackMassModel`).
 
+    Every number must be finite (``null`` only where :func:`save_models` writes it: an
+    unbounded capacity end, an unknown residual std or R^2); the capacity range is a pair
+    ``[low, high]`` with 0 <= low <= high; the cell count a whole number >= 1 equal to the
+    entry's key. Whether a model describes real packs (b > 0, c >= 0, mass increasing) is
+    checked where it is used (:func:`stagedrone_jax.components.pack.pack_model_problem`): a fit
+    of a cell count with few packs may not, and is still a result of ``fit-battery``.
+
     Raises:
-        ValueError: not such a file, or a model entry lacks a field (file and entry named).
+        ValueError: not such a file, or a model entry lacks a field or has a value that is not
+            allowed (file, entry, field and value named).
     """
     path = pathlib.Path(path)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ValueError(f"{path}: cannot read battery model JSON ({e})") from e
     if not isinstance(doc, dict) or doc.get("format") != _FORMAT or "models" not in doc:
         raise ValueError(f"{path}: not a battery model file (expected format {_FORMAT!r})")
-
-    def num(x, default):
-        return default if x is None else float(x)
+    if not isinstance(doc["models"], dict):
+        raise ValueError(
+            f"{path}: 'models' must be an object of cell count -> model, got "
+            f"{type(doc['models']).__name__}"
+        )
 
     out = {}
     for key, d in doc["models"].items():
+        where = f"{path}: model {key!r}"
+        if not isinstance(d, dict):
+            raise ValueError(f"{where}: expected an object of fields, got {d!r}")
         try:
-            lo, hi = d["capacity_range_mAh"]
-            m = PackMassModel(
-                a_kg_per_mAh2=float(d["a_kg_per_mAh2"]),
-                b_kg_per_mAh=float(d["b_kg_per_mAh"]),
-                c_kg=float(d["c_kg"]),
-                cell_voltage_V=num(d.get("cell_voltage_V"), CELL_VOLTAGE_V),
-                capacity_range_mAh=(num(lo, 0.0), num(hi, math.inf)),
-                residual_std_kg=num(d.get("residual_std_kg"), math.nan),
-                r2=num(d.get("r2"), math.nan),
-                cells=int(d.get("cells", key)),
+            key_cells = int(key)
+        except ValueError:
+            raise ValueError(f"{where}: the key must be a cell count (a whole number)") from None
+        rng = d.get("capacity_range_mAh")
+        if not isinstance(rng, list) or len(rng) != 2:
+            raise ValueError(
+                f"{where}: capacity_range_mAh = {rng!r}: expected [low, high] (null = unbounded)"
             )
-        except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{path}: model {key!r}: bad or missing field ({e!r})") from e
-        cells = int(m.cells)
-        if cells != int(key):
-            raise ValueError(f"{path}: model {key!r} has cells = {cells}")
-        out[cells] = m
+        ends = {"low": rng[0], "high": rng[1]}
+        lo = _field(
+            ends,
+            "low",
+            where + ": capacity_range_mAh",
+            default=0.0,
+            rule=lambda v: v >= 0,
+            allowed=">= 0 mAh",
+        )
+        hi = _field(
+            ends,
+            "high",
+            where + ": capacity_range_mAh",
+            default=math.inf,
+            rule=lambda v, lo=lo: v >= lo,
+            allowed=f">= the low end {lo:g} mAh",
+        )
+        cells = d.get("cells", key_cells)
+        if isinstance(cells, bool) or not isinstance(cells, (int, float, str)):
+            raise ValueError(f"{where}: cells = {cells!r}: expected a whole number >= 1")
+        try:
+            cells_f = float(cells)
+        except ValueError:
+            cells_f = math.nan
+        if not (math.isfinite(cells_f) and cells_f >= 1 and cells_f == round(cells_f)):
+            raise ValueError(f"{where}: cells = {cells!r}: expected a whole number >= 1")
+        if int(cells_f) != key_cells:
+            raise ValueError(f"{path}: model {key!r} has cells = {int(cells_f)}")
+        m = PackMassModel(
+            a_kg_per_mAh2=_field(d, "a_kg_per_mAh2", where),
+            b_kg_per_mAh=_field(d, "b_kg_per_mAh", where),
+            c_kg=_field(d, "c_kg", where),
+            cell_voltage_V=_field(
+                d,
+                "cell_voltage_V",
+                where,
+                default=CELL_VOLTAGE_V,
+                rule=lambda v: v > 0,
+                allowed="> 0 V",
+            ),
+            capacity_range_mAh=(lo, hi),
+            residual_std_kg=_field(
+                d,
+                "residual_std_kg",
+                where,
+                default=math.nan,
+                rule=lambda v: v >= 0,
+                allowed=">= 0 kg",
+            ),
+            r2=_field(d, "r2", where, default=math.nan),
+            cells=int(cells_f),
+        )
+        out[key_cells] = m
     return out

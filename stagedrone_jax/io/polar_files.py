@@ -24,6 +24,7 @@ Packaged tables (``stagedrone_jax/data/polars``, each folder/file cited in its `
 from __future__ import annotations
 
 import functools
+import math
 import os
 import pathlib
 import re as _re
@@ -46,7 +47,10 @@ __all__ = [
     "load_polar",
     "default_polar",
     "BUILTIN_POLARS",
+    "CD_LIMIT",
+    "CL_LIMIT",
     "DATA_DIR",
+    "RE_LIMIT",
 ]
 
 DATA_DIR = _PACKAGE_DATA / "polars"
@@ -61,6 +65,14 @@ BUILTIN_POLARS: dict[str, str] = {
 
 PathLike = str | os.PathLike
 
+#: What a polar file may hold; anything else is a :class:`PolarFileError` naming file, line and
+#: column. No airfoil section reaches |cl| = 10 or cd = 10 (a flat plate normal to the flow has
+#: cd ~ 2), angles of attack are within -180..180 deg, and rotor Reynolds numbers stay far below
+#: 1e9.
+CL_LIMIT = 10.0
+CD_LIMIT = 10.0
+RE_LIMIT = 1e9
+
 
 class PolarFileError(ValueError):
     """A polar file could not be parsed; the message starts with ``<file>:<line>:``."""
@@ -70,6 +82,50 @@ class PolarFileError(ValueError):
         self.line = line
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
+
+
+def _check_rows(path: PathLike, names, data: np.ndarray, lines) -> None:
+    """Every row of ``data`` (columns alpha_deg, cl, cd [, re]) within the physical ranges;
+    PolarFileError naming the file, line, column, value and what is allowed."""
+    rules = [
+        (lambda v: np.isfinite(v) & (np.abs(v) <= 180.0), "must be finite, within -180..180 deg"),
+        (
+            lambda v: np.isfinite(v) & (np.abs(v) <= CL_LIMIT),
+            f"must be finite, |cl| <= {CL_LIMIT:g}",
+        ),
+        (
+            lambda v: np.isfinite(v) & (v >= 0) & (v <= CD_LIMIT),
+            f"drag must be finite, 0 <= cd <= {CD_LIMIT:g} (negative drag is not physical)",
+        ),
+        (
+            lambda v: np.isfinite(v) & (v > 0) & (v <= RE_LIMIT),
+            f"Reynolds number must be finite, 0 < Re <= {RE_LIMIT:g}",
+        ),
+    ]
+    for j, name in enumerate(names):
+        ok, allowed = rules[j]
+        with np.errstate(invalid="ignore"):
+            bad = np.nonzero(~ok(data[:, j]))[0]
+        if bad.size:
+            i = int(bad[0])
+            raise PolarFileError(path, lines[i], f"column {name!r} = {data[i, j]:g}: {allowed}")
+
+
+def _check_re(path: PathLike, line: int | None, re_value: float, allow_zero: bool = False) -> None:
+    low = "0 <= Re" if allow_zero else "0 < Re"
+    ok = math.isfinite(re_value) and (re_value >= 0 if allow_zero else re_value > 0)
+    if not (ok and re_value <= RE_LIMIT):
+        raise PolarFileError(
+            path, line, f"Reynolds number {re_value:g}: must be finite, {low} <= {RE_LIMIT:g}"
+        )
+
+
+def _power_of_ten(mantissa: str, exponent: str) -> float:
+    """``mantissa * 10**exponent`` (inf when it overflows, as float("1e999") is)."""
+    try:
+        return float(mantissa) * 10.0 ** int(exponent)
+    except OverflowError:
+        return math.inf
 
 
 # --------------------------------------------------------------------------------------------
@@ -217,7 +273,7 @@ def _read_lines(path: PathLike) -> list[str]:
 
 def _re_from_filename(path: PathLike) -> float | None:
     m = _RE_FILENAME.search(pathlib.Path(path).name)
-    return float(m.group(1)) * 10.0 ** int(m.group(2)) if m else None
+    return _power_of_ten(m.group(1), m.group(2)) if m else None
 
 
 def read_xfoil_polar(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
@@ -233,7 +289,9 @@ def read_xfoil_polar(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.
 
     Raises:
         PolarFileError: missing column header or Re, a row that is not numeric or has fewer than
-            three columns, or no data rows; the message names the file and line number.
+            three columns, a value outside the physical ranges (alpha within -180..180 deg,
+            |cl| <= :data:`CL_LIMIT`, 0 <= cd <= :data:`CD_LIMIT`, 0 < Re <= :data:`RE_LIMIT`,
+            all finite), or no data rows; the message names the file and line number.
     """
     lines = _read_lines(path)
     re_value: float | None = None
@@ -246,7 +304,7 @@ def read_xfoil_polar(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.
             m = _RE_HEADER.search(line)
             if m:
                 try:
-                    re_value = float(m.group(1)) * 10.0 ** int(m.group(2))
+                    re_value = _power_of_ten(m.group(1), m.group(2))
                 except ValueError:
                     raise PolarFileError(
                         path, i + 1, f"cannot parse Re in {line.strip()!r}"
@@ -266,15 +324,18 @@ def read_xfoil_polar(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.
         if fname_re is None:
             raise PolarFileError(path, None, "no 'Re = ... e 6' header line and no Re in file name")
         re_value = fname_re
-    elif fname_re is not None and abs(fname_re / re_value - 1.0) > 0.01:
-        warnings.warn(
-            f"{path}: header Re = {re_value:g} but file name says {fname_re:g}; using the header",
-            stacklevel=2,
-        )
-    if not re_value > 0:
-        raise PolarFileError(path, None, f"Reynolds number must be positive, got {re_value:g}")
+        _check_re(path, None, re_value)
+    else:
+        _check_re(path, None, re_value)
+        if fname_re is not None and abs(fname_re / re_value - 1.0) > 0.01:
+            warnings.warn(
+                f"{path}: header Re = {re_value:g} but file name says {fname_re:g}; using the "
+                "header",
+                stacklevel=2,
+            )
 
     rows: list[tuple[float, float, float]] = []
+    linenos: list[int] = []
     for i in range(header_line + 1, len(lines)):
         tokens = lines[i].split()
         if not tokens or set(lines[i].strip()) <= set("- "):
@@ -287,10 +348,28 @@ def read_xfoil_polar(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.
             raise PolarFileError(
                 path, i + 1, f"non-numeric data row {lines[i].strip()!r}"
             ) from None
+        linenos.append(i + 1)
     if not rows:
         raise PolarFileError(path, len(lines), "no data rows after the column header")
     data = np.array(rows)
+    _check_rows(path, ("alpha", "CL", "CD"), data, linenos)
     return float(re_value), data[:, 0], data[:, 1], data[:, 2]
+
+
+def _extend(path: PathLike, alpha_deg, cl, cd, **kw):
+    """:func:`viterna_extend` of one file's samples; its ValueError as a PolarFileError."""
+    try:
+        return viterna_extend(alpha_deg, cl, cd, **kw)
+    except ValueError as exc:
+        raise PolarFileError(path, None, str(exc)) from None
+
+
+def _polar(path: PathLike, *args, **kw) -> Polar:
+    """:meth:`Polar.from_samples` of one file's samples; its ValueError as a PolarFileError."""
+    try:
+        return Polar.from_samples(*args, **kw)
+    except ValueError as exc:
+        raise PolarFileError(path, None, str(exc)) from None
 
 
 def _is_xfoil_file(path: PathLike) -> bool:
@@ -325,16 +404,15 @@ def load_xfoil_directory(
     polars = []
     for f in files:
         re_f, a, c_l, c_d = read_xfoil_polar(f)
-        polars.append(
-            (re_f, f, *viterna_extend(a, c_l, c_d, cd_max=cd_max, aspect_ratio=aspect_ratio))
-        )
+        polars.append((re_f, f, *_extend(f, a, c_l, c_d, cd_max=cd_max, aspect_ratio=aspect_ratio)))
     polars.sort(key=lambda t: t[0])
     res = np.array([p[0] for p in polars])
     dup = np.nonzero(np.diff(res) <= 0)[0]
     if dup.size:
         i = int(dup[0])
         raise PolarFileError(polars[i + 1][1], None, f"same Re {res[i]:g} as {polars[i][1].name}")
-    return Polar.from_samples(
+    return _polar(
+        folder,
         [p[2] for p in polars],
         res,
         [p[3] for p in polars],
@@ -357,6 +435,8 @@ def read_ccblade_table(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, n
 
     Returns:
         (re, alpha_deg, cl, cd); ``re`` as written (0.0 when the file does not specify one).
+    Raises:
+        PolarFileError: as :func:`read_xfoil_polar` (file and line named).
     """
     lines = _read_lines(path)
     if len(lines) < 4:
@@ -365,11 +445,13 @@ def read_ccblade_table(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, n
         re_value = float(lines[1].split()[0])
     except (ValueError, IndexError):
         raise PolarFileError(path, 2, f"expected the Reynolds number, got {lines[1]!r}") from None
+    _check_re(path, 2, re_value, allow_zero=True)
     try:
         float(lines[2].split()[0])
     except (ValueError, IndexError):
         raise PolarFileError(path, 3, f"expected the Mach number, got {lines[2]!r}") from None
     rows: list[tuple[float, float, float]] = []
+    linenos: list[int] = []
     for i in range(3, len(lines)):
         tokens = lines[i].replace(",", " ").split()
         if not tokens:
@@ -382,9 +464,11 @@ def read_ccblade_table(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, n
             raise PolarFileError(
                 path, i + 1, f"non-numeric data row {lines[i].strip()!r}"
             ) from None
+        linenos.append(i + 1)
     if not rows:
         raise PolarFileError(path, len(lines), "no data rows")
     data = np.array(rows)
+    _check_rows(path, ("alpha", "cl", "cd"), data, linenos)
     return re_value, data[:, 0], data[:, 1], data[:, 2]
 
 
@@ -398,7 +482,15 @@ def load_ccblade_table(path: PathLike, *, cd_offset: float = 0.0, n_alpha: int =
     a, c_l, c_d = _clean_samples(a, c_l, c_d)
     if a[0] > -179.0 or a[-1] < 179.0:
         raise PolarFileError(path, None, "CCBlade table must span -180..180 deg")
-    return Polar.from_samples(
+    if not np.all(c_d + cd_offset >= 0):
+        raise PolarFileError(
+            path,
+            None,
+            f"cd_offset = {cd_offset:g} makes the drag negative (smallest cd {c_d.min():g}); "
+            "the drag must stay >= 0",
+        )
+    return _polar(
+        path,
         a,
         [re_value if re_value > 0 else 1.0e6],
         c_l,
@@ -414,6 +506,11 @@ def read_polar_csv(
 
     Returns:
         (re, alpha_deg, cl, cd): ascending unique Re (m,), and lists of m arrays sorted by alpha.
+    Raises:
+        PolarFileError: a wrong header, a row that is not four numbers, a value outside the
+            physical ranges (0 < Re <= :data:`RE_LIMIT`, alpha within -180..180 deg,
+            |cl| <= :data:`CL_LIMIT`, 0 <= cd <= :data:`CD_LIMIT`, all finite) or no data
+            rows; the message names the file, line and column.
     """
     lines = _read_lines(path)
     body = [(i, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
@@ -424,7 +521,7 @@ def read_polar_csv(
     want = ["re", "alpha_deg", "cl", "cd"]
     if cols[:4] != want:
         raise PolarFileError(path, i0 + 1, f"expected header {','.join(want)}, got {header!r}")
-    rows = []
+    rows, linenos = [], []
     for i, ln in body[1:]:
         parts = ln.split(",")
         try:
@@ -433,7 +530,12 @@ def read_polar_csv(
             raise PolarFileError(path, i + 1, f"non-numeric row {ln!r}") from None
         if len(parts) < 4:
             raise PolarFileError(path, i + 1, f"expected 4 columns, got {ln!r}")
+        linenos.append(i + 1)
+    if not rows:
+        raise PolarFileError(path, i0 + 1, f"no data rows after the header {header.strip()!r}")
     data = np.array(rows)
+    # columns re, alpha_deg, cl, cd; checked in the order alpha, cl, cd, re
+    _check_rows(path, ("alpha_deg", "cl", "cd", "re"), data[:, [1, 2, 3, 0]], linenos)
     res = np.unique(data[:, 0])
     alphas, cls, cds = [], [], []
     for r in res:
@@ -445,9 +547,21 @@ def read_polar_csv(
 
 
 def load_polar_csv(path: PathLike, *, n_alpha: int = 720) -> Polar:
-    """The project CSV (see :func:`read_polar_csv`) as an (alpha, Re) :class:`Polar`."""
+    """The project CSV (see :func:`read_polar_csv`) as an (alpha, Re) :class:`Polar`.
+
+    Raises:
+        PolarFileError: as :func:`read_polar_csv`, or the rows of a Reynolds number do not span
+            -180..180 deg (the format is full-circle)."""
     res, alphas, cls, cds = read_polar_csv(path)
-    return Polar.from_samples(alphas, res, cls, cds, n_alpha=n_alpha)
+    for r, a in zip(res, alphas, strict=True):
+        if a[0] > -179.0 or a[-1] < 179.0:
+            raise PolarFileError(
+                path,
+                None,
+                f"Re = {r:g}: alpha_deg spans {a[0]:g}..{a[-1]:g} deg; this format needs "
+                "full-circle rows from -180 to 180 deg",
+            )
+    return _polar(path, alphas, res, cls, cds, n_alpha=n_alpha)
 
 
 # --------------------------------------------------------------------------------------------
@@ -497,8 +611,8 @@ def load_polar(spec: str | os.PathLike | Polar) -> Polar:
             return load_polar_csv(p)
         if _is_xfoil_file(p):
             re_value, a, c_l, c_d = read_xfoil_polar(p)
-            a_f, cl_f, cd_f = viterna_extend(a, c_l, c_d)
-            return Polar.from_samples(a_f, [re_value], cl_f, cd_f)
+            a_f, cl_f, cd_f = _extend(p, a, c_l, c_d)
+            return _polar(p, a_f, [re_value], cl_f, cd_f)
         return load_ccblade_table(p)
     raise ValueError(
         f"unknown polar {str(spec)!r}: not an existing file or directory, and not one of the "

@@ -46,5 +46,6 @@ def make_propulsion(models: Models, n_samples: int = 24, degree: int = 10) -> Pr
         models.options,
         n_samples=n_samples,
         degree=degree,
+        check=False,  # the bounds follow from the vehicle; no host callback in case programs
     )
     return Propulsion(curve=curve, motor=models.motor, pack=models.pack, losses=models.losses)

@@ -31,11 +31,37 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from stagedrone_jax.aero.bemt import RotorStatus
 from stagedrone_jax.components.losses import effective_vehicle, single_pack_battery, stage_battery
 from stagedrone_jax.components.motor import electrical_power_W
+from stagedrone_jax.components.pack import pack_model_problem
+from stagedrone_jax.numerics.checks import finite_nonnegative, require
 from stagedrone_jax.numerics.rootfind import bracketed_root
 from stagedrone_jax.numerics.units import G0
 from stagedrone_jax.system.vehicle import Propulsion, Vehicle
+
+#: the two sizing modes (every ``mode`` argument of the package takes one of these)
+MODES = ("target", "max_endurance")
+
+
+def check_mode(mode) -> str:
+    """``mode`` unchanged when it is one of :data:`MODES`; ValueError naming the allowed values
+    otherwise (a misspelt mode must not silently run the other one)."""
+    if not (isinstance(mode, str) and mode in MODES):
+        raise ValueError(f"mode = {mode!r}: allowed {' or '.join(repr(m) for m in MODES)}")
+    return mode
+
+
+def check_pack(pack) -> None:
+    """ValueError when a pack model cannot describe real packs
+    (:func:`~stagedrone_jax.components.pack.pack_model_problem`; traced models pass)."""
+    problem = pack_model_problem(pack)
+    if problem is not None:
+        raise ValueError(f"pack model: {problem}")
+
+
+def _check_endurance(endurance_h, what="endurance_h"):
+    return require(endurance_h, finite_nonnegative, what, "must be finite and >= 0 h")
 
 
 class StageStatus(enum.IntFlag):
@@ -46,10 +72,13 @@ class StageStatus(enum.IntFlag):
     BELOW_DRY_MASS = 2  # the vehicle would weigh less than its dry mass before the last stage
     MOTOR_LIMIT = 4  # motor current / power / thrust limit exceeded at some stage
     STALL = 8  # blade loading C_T/sigma above the stall limit at some stage
-    THRUST_OUT_OF_RANGE = 16  # thrust outside the rotor's sampled range, or no thrust
+    THRUST_OUT_OF_RANGE = 16  # a stage's thrust outside the rotor's sampled thrust range
     NO_SOLUTION = 32  # max-endurance root not bracketed (pack overhead alone exceeds budget)
     BATTERY_POWER_LIMIT = 64  # pack cannot deliver the power: V^2 < 4 R P under load (losses)
     C_RATE_EXCEEDED = 128  # battery current above the max continuous C-rate at some stage
+    NO_ROTOR_THRUST = 256  # the rotor makes no thrust at any speed (e.g. zero or negative pitch)
+    ROTOR_MODEL_FAILED = 512  # the rotor model failed: an inflow or rpm solve not bracketed, or
+    # thrust not rising with rpm over the sampled range
 
 
 REASONS = {
@@ -61,6 +90,9 @@ REASONS = {
     StageStatus.NO_SOLUTION: "pack overhead alone exceeds the budget",
     StageStatus.BATTERY_POWER_LIMIT: "battery cannot deliver the power (voltage sag)",
     StageStatus.C_RATE_EXCEEDED: "battery C-rate above the limit",
+    StageStatus.NO_ROTOR_THRUST: "rotor makes no thrust",
+    StageStatus.ROTOR_MODEL_FAILED: "rotor model failed (inflow or rpm solve, or thrust not "
+    "rising with rpm)",
 }
 
 
@@ -130,12 +162,21 @@ def _stage(
     return weight - pack, out
 
 
+#: power-curve bits that mean the rotor model itself failed (not the design)
+_ROTOR_SOLVE_BITS = int(
+    RotorStatus.INFLOW_NOT_BRACKETED | RotorStatus.RPM_NOT_BRACKETED | RotorStatus.NOT_MONOTONE
+)
+
+
 def _finish_status(stage_status, total, vehicle: Vehicle, prop: Propulsion):
     """Whole-sweep status: the stages' bits, the budget (rack excluded) and the curve's range."""
     status = stage_status | jnp.where(
         total > vehicle.battery_budget_kg * (1.0 + 1e-9), int(StageStatus.BUDGET_EXCEEDED), 0
     )
-    status = status | (prop.curve.status != 0) * int(StageStatus.THRUST_OUT_OF_RANGE)
+    curve = prop.curve.status
+    no_thrust = curve & int(RotorStatus.NO_THRUST)
+    status = status | jnp.where(no_thrust, int(StageStatus.NO_ROTOR_THRUST), 0)
+    status = status | jnp.where(curve & _ROTOR_SOLVE_BITS, int(StageStatus.ROTOR_MODEL_FAILED), 0)
     return status.astype(jnp.int32)
 
 
@@ -148,6 +189,7 @@ def run_stages(
     pack_offset_kg=None,
     *,
     details: bool = True,
+    check: bool = True,
 ):
     """Run the recursion over a fixed-length stage vector.
 
@@ -159,11 +201,24 @@ def run_stages(
         details: False keeps only running sums in the scan carry and returns ``None`` for the
             details: O(1) instead of O(n) memory per call, which is what keeps vmapped sweeps
             over stage counts and designs from being memory-bound (benchmarks/NOTES.md).
+        check: check the inputs (default): the active durations must be finite and >= 0, and a
+            pack model known now must describe real packs. ValueError for values known now; for
+            traced durations a run-time error of the compiled code
+            (:mod:`stagedrone_jax.numerics.checks`). ``check=False`` is for callers that checked
+            at their own edge.
     Returns:
         (StageDetail or None, total_pack_mass_kg, status). With ``prop.losses`` the pack masses
         include the per-pack hardware and the budget excludes the rack
         (:mod:`stagedrone_jax.components.losses`).
     """
+    if check:
+        check_pack(prop.pack)
+        durations_h = require(
+            durations_h,
+            lambda xp, d: finite_nonnegative(xp, d) | ~xp.asarray(active, bool),
+            "durations_h",
+            "every active stage needs a finite duration >= 0 h",
+        )
     vehicle = effective_vehicle(vehicle, prop.losses)
     active = jnp.asarray(active)
     last = active & ~jnp.concatenate([active[1:], jnp.zeros((1,), bool)])
@@ -254,11 +309,18 @@ def uniform_durations(endurance_h, n_stages, max_stages: int):
     return jnp.where(active, endurance_h / n_stages, 0.0), active
 
 
-def target_mode(endurance_h, n_stages, vehicle, prop, max_stages: int, pack_offset_kg=None):
-    """Total pack mass [kg] and status for ``n_stages`` uniform stages meeting ``endurance_h``."""
+def target_mode(
+    endurance_h, n_stages, vehicle, prop, max_stages: int, pack_offset_kg=None, *, check=True
+):
+    """Total pack mass [kg] and status for ``n_stages`` uniform stages meeting ``endurance_h``.
+
+    ``check``: as for :func:`run_stages` (``endurance_h`` finite and >= 0)."""
+    if check:
+        check_pack(prop.pack)
+        endurance_h = _check_endurance(endurance_h)
     durations, active = uniform_durations(endurance_h, n_stages, max_stages)
     _, total, status = run_stages(
-        durations, active, vehicle, prop, pack_offset_kg=pack_offset_kg, details=False
+        durations, active, vehicle, prop, pack_offset_kg=pack_offset_kg, details=False, check=False
     )
     return total, status
 
@@ -313,11 +375,13 @@ def max_endurance_mode(
     budget = effective_vehicle(vehicle, prop.losses).battery_budget_kg
 
     def excess(e_h):
-        total, _ = target_mode(e_h, n_stages, vehicle, prop, max_stages, pack_offset_kg)
+        total, _ = target_mode(
+            e_h, n_stages, vehicle, prop, max_stages, pack_offset_kg, check=False
+        )
         return total - budget
 
     e_h, ok = bracketed_root(excess, jnp.zeros_like(e_hi), e_hi, n_iter)
-    _, status = target_mode(e_h, n_stages, vehicle, prop, max_stages, pack_offset_kg)
+    _, status = target_mode(e_h, n_stages, vehicle, prop, max_stages, pack_offset_kg, check=False)
     status = status & ~int(StageStatus.BUDGET_EXCEEDED)  # at the root the budget is met
     status = status | jnp.where(ok, 0, int(StageStatus.NO_SOLUTION))
     e_h = jnp.where(ok, e_h, 0.0)
@@ -338,19 +402,32 @@ class SweepResult(eqx.Module):
 
 
 def sweep_target(
-    endurance_h, vehicle, prop, max_stages: int, pack_offset_kg=None, *, paired: bool = True
+    endurance_h,
+    vehicle,
+    prop,
+    max_stages: int,
+    pack_offset_kg=None,
+    *,
+    paired: bool = True,
+    check: bool = True,
 ) -> SweepResult:
     """Target mode for every I = 1..max_stages in one pass.
 
     ``paired`` (default) runs two stage counts per scan with no empty stages
     (:func:`_paired_sweep_target`, ~2-5x faster); ``paired=False`` is the plain masked form,
-    :func:`target_mode` vmapped over I (the reference the tests compare against)."""
+    :func:`target_mode` vmapped over I (the reference the tests compare against). ``check``: as
+    for :func:`run_stages` (``endurance_h`` finite and >= 0)."""
+    if check:
+        check_pack(prop.pack)
+        endurance_h = _check_endurance(endurance_h)
     counts = jnp.arange(1, max_stages + 1)
     if paired:
         total, status = _paired_sweep_target(endurance_h, vehicle, prop, max_stages, pack_offset_kg)
     else:
         total, status = jax.vmap(
-            lambda n: target_mode(endurance_h, n, vehicle, prop, max_stages, pack_offset_kg)
+            lambda n: target_mode(
+                endurance_h, n, vehicle, prop, max_stages, pack_offset_kg, check=False
+            )
         )(counts)
     return SweepResult(counts, total, jnp.full(total.shape, endurance_h), status)
 
@@ -358,7 +435,10 @@ def sweep_target(
 def sweep_max_endurance(
     vehicle, prop, max_stages: int, n_iter: int = 40, pack_offset_kg=None
 ) -> SweepResult:
-    """Max-endurance mode for every I = 1..max_stages in one vmapped pass."""
+    """Max-endurance mode for every I = 1..max_stages in one vmapped pass.
+
+    Raises ValueError for a pack model (known now) that cannot describe real packs."""
+    check_pack(prop.pack)
     counts = jnp.arange(1, max_stages + 1)
     e_h, status = jax.vmap(
         lambda n: max_endurance_mode(n, vehicle, prop, max_stages, n_iter, pack_offset_kg)
@@ -371,7 +451,9 @@ def sweep_max_endurance(
 def best_index(result: SweepResult, mode: str) -> Array:
     """Index of the best feasible stage count (-1 when none is feasible).
 
-    target: least total pack mass; max_endurance: longest endurance."""
+    target: least total pack mass; max_endurance: longest endurance (any other ``mode`` is a
+    ValueError)."""
+    check_mode(mode)
     feasible = result.feasible
     if mode == "target":
         score = jnp.where(feasible, result.total_battery_mass_kg, jnp.inf)

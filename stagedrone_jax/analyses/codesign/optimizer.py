@@ -259,6 +259,11 @@ def simplex_grid(n_stages: int, resolution: int) -> np.ndarray:
     """All allocations with fractions k_i / resolution, k_i >= 1, over ``n_stages`` parts."""
     if n_stages == 1:
         return np.ones((1, 1))
+    if resolution < n_stages:
+        raise ValueError(
+            f"simplex_grid: resolution {resolution} < {n_stages} stages leaves no allocation "
+            "with every stage at least one step"
+        )
     rows = [
         c
         for c in itertools.product(range(1, resolution), repeat=n_stages - 1)

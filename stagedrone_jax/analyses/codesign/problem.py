@@ -96,7 +96,8 @@ def make_problem(
     max_tip_mach: float,
 ) -> CodesignProblem:
     """Build a :class:`CodesignProblem`. Every setting is given: their defaults live in one place,
-    the config's ``[optimize]`` section (:func:`stagedrone_jax.io.builders.problem_from_config`).
+    the config's ``[optimize]`` section
+    (:func:`stagedrone_jax.io.problem_builders.problem_from_config`).
     ``max_radius_m = None`` is the baseline radius (the frame limit), ``min_radius_m = None`` half
     of the limit, ``target_h`` is ignored in max-endurance mode."""
     if mode not in ("target", "max_endurance"):
@@ -183,7 +184,7 @@ def endurance_for_fractions(fractions, active, vehicle: Vehicle, prop: Propulsio
     budget = effective_vehicle(vehicle, prop.losses).battery_budget_kg
 
     def excess(e_h):
-        _, total, _ = run_stages(e_h * fractions, active, vehicle, prop)
+        _, total, _ = run_stages(e_h * fractions, active, vehicle, prop, check=False)
         return total - budget
 
     e_h, ok = bracketed_root(excess, jnp.zeros_like(e_hi), e_hi, n_iter)
@@ -237,7 +238,7 @@ def evaluate_with(problem: CodesignProblem, design, vehicle, prop, fractions, ac
     else:
         e_h, solved = endurance_for_fractions(fractions, active, vehicle, prop)
         durations = e_h * fractions
-    detail, total, status = run_stages(durations, active, vehicle, prop)
+    detail, total, status = run_stages(durations, active, vehicle, prop, check=False)
     status = status | jnp.where(solved, 0, int(StageStatus.NO_SOLUTION))
     n_rot = vehicle.n_rotors
     motor = problem.models.motor
@@ -322,7 +323,7 @@ def battery_mass_at_target(
     ``n_stages`` stages (take-off mass = dry + budget; ``budget_kg`` None = the model's)."""
     vehicle, prop = propulsion_for(models, design, shape, budget_kg)
     frac, active = allocation_fractions(logits, n_stages)
-    _, total, _ = run_stages(target_h * frac, active, vehicle, prop)
+    _, total, _ = run_stages(target_h * frac, active, vehicle, prop, check=False)
     return total
 
 
@@ -392,7 +393,7 @@ def takeoff_mass_for_target(
 
     def excess(w):
         veh = eqx.tree_at(lambda v: (v.takeoff_mass_kg, v.battery_budget_kg), veh0, (w, w - dry))
-        _, total, _ = run_stages(dur, active, veh, prop)
+        _, total, _ = run_stages(dur, active, veh, prop, check=False)
         return w - dry - total
 
     def solve(f, x0):

@@ -309,9 +309,10 @@ class OptimizeConfig:
         unit="-",
         doc=(
             "Grid search: allocation fractions in steps of 1/resolution (full simplex grid for up "
-            "to 3 stages, the uniform split beyond)."
+            "to 3 stages, the uniform split beyond; every stage gets at least one step, so at "
+            "least 3)."
         ),
-        min=2,
+        min=3,
         max=64,
     )
     compare_allocation: bool = key(
