@@ -49,7 +49,7 @@ def _rotor(x):
 
 
 def _hover(x, rpm, polar):
-    return hover(_rotor(x), polar, rpm, None, OPTS).power_W
+    return hover(_rotor(x), polar, rpm, None, OPTS, check=False).power_W
 
 
 def _thrust(x, t, polar):

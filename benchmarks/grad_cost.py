@@ -47,7 +47,9 @@ def measure(max_stages=500, repeats=7):
     z = jnp.zeros(max_stages)
 
     def sweep_f(v):
-        res = sweep_design(models, cd.design_of(v), shape, target_h, max_stages=max_stages)
+        res = sweep_design(
+            models, cd.design_of(v), shape, target_h, max_stages=max_stages, check=False
+        )
         return res.total_battery_mass_kg[10]
 
     def one_f(v):

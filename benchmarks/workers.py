@@ -134,7 +134,8 @@ def _sweep_fn(shape, max_stages):
     from stagedrone_jax.analyses.design_sweep import sweep_design
 
     def one(models, design, target_h):
-        return sweep_design(models, design, shape, target_h, max_stages=max_stages)
+        # checked at the edge, as the package's own pipelines run it (no run-time check)
+        return sweep_design(models, design, shape, target_h, max_stages=max_stages, check=False)
 
     return one
 
@@ -198,7 +199,9 @@ def _objective_gradients(p, design, models, shape, target_h, k: int, sweep_grad:
     def objective(scan_len):
         def f(design, models, target_h):
             m = with_design(models, design, shape)
-            return target_mode(target_h, k + 1, m.vehicle, make_propulsion(m), scan_len)[0]
+            return target_mode(
+                target_h, k + 1, m.vehicle, make_propulsion(m), scan_len, check=False
+            )[0]
 
         return f
 
