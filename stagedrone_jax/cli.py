@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import os
 import pathlib
 import sys
 
@@ -31,13 +32,17 @@ def _setup_jax(args) -> None:
 
 
 def _prepare_out(out: pathlib.Path, force: bool, names: list[str]) -> None:
-    existing = [n for n in names if (out / n).exists()]
+    """Refuse an output folder that would lose something: every file the command writes counts
+    (figures too). The folder itself is created only when the first output is written, so a run
+    that fails before that leaves nothing behind."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder (nothing was written)")
+    existing = [n for n in names if os.path.lexists(out / n)]
     if existing and not force:
         raise UserError(
             f"{out}: already holds {', '.join(existing)}; use --force to overwrite "
             "(nothing was written)"
         )
-    out.mkdir(parents=True, exist_ok=True)
 
 
 def _floats(text: str, what: str) -> list[float]:
@@ -178,19 +183,35 @@ def cmd_sweep(args) -> int:
     from stagedrone_jax.app.case import run_case, summary_table, write_sweep_outputs
     from stagedrone_jax.io.config import load_config
 
-    cfg = load_config(args.config)
-    out = pathlib.Path(args.out)
-    _prepare_out(out, args.force, ["sweep.json", "sweep.csv"])
     if args.samples is not None and not 0 <= args.samples <= 100000:
         raise UserError(f"--samples = {args.samples}: allowed 0..100000")
     if args.seed is not None and not 0 <= args.seed < 2**31:
         raise UserError(f"--seed = {args.seed}: allowed 0..2147483647")
+    cfg = load_config(args.config)
+    out = pathlib.Path(args.out)
+    _prepare_out(out, args.force, list(SWEEP_OUTPUTS))
     print(f"evaluating {cfg.case.name}: I = 1..{cfg.mission.max_stages} in one compiled pass ...")
     doc = run_case(cfg, samples=args.samples, seed=args.seed)
     print(summary_table(doc))
-    for p in write_sweep_outputs(doc, out):
+    written = write_sweep_outputs(doc, out)
+    for p in written:
         print(f"wrote {p}")
+    for name in SWEEP_OUTPUTS:  # an output of an earlier run that this one does not make
+        stale = out / name
+        if stale not in written and stale.is_file():
+            stale.unlink()
+            print(f"removed {stale} (from an earlier run; this run does not make it)")
     return 0
+
+
+#: every file `stagedrone sweep` may write (the Monte Carlo figure only with --samples)
+SWEEP_OUTPUTS = (
+    "sweep.json",
+    "sweep.csv",
+    "power_vs_time.png",
+    "battery_mass_vs_stages.png",
+    "uncertainty_bands.png",
+)
 
 
 def cmd_reproduce(args) -> int:
@@ -250,7 +271,7 @@ def cmd_fit_battery(args) -> int:
     from stagedrone_jax.io.pack_files import CatalogueError
 
     out = pathlib.Path(args.out)
-    _prepare_out(out, args.force, ["battery_models.json"])
+    _prepare_out(out, args.force, ["battery_models.json", "battery_fit.png"])
     try:
         summary = fit_battery_command(args.catalogue, out)
     except (CatalogueError, OSError) as exc:
@@ -566,6 +587,15 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("stagedrone: interrupted (outputs already written are complete)", file=sys.stderr)
         return 130
+    except Exception as exc:  # last resort: one clear line, the traceback only with --debug
+        if args.debug:
+            raise
+        print(
+            f"stagedrone: error: {type(exc).__name__}: {exc} (outputs already written are "
+            "complete; run with --debug for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

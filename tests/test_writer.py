@@ -62,3 +62,78 @@ def test_rotor_json_needs_force_and_never_replaces_a_device(tmp_path, capsys):
     assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
     assert main(["rotor", cfg, "--rpm", "3000", "--json", str(out), "--force"]) == 0
     assert '"points"' in out.read_text()
+
+
+SMALL = """\
+[case]
+name = "out_set"
+[vehicle]
+takeoff_mass_kg = 7.0
+battery_fraction = 0.75
+[rotor]
+radius_m = 0.30
+solidity = 0.07
+twist_deg = 25.0
+pitch_075_deg = 10.5
+[motor]
+efficiency = 0.877
+[battery]
+cells = 6
+[mission]
+target_endurance_min = 150.0
+max_stages = 6
+plot_stages = [1, 2]
+"""
+
+
+@pytest.fixture
+def small_cfg(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    return str(path)
+
+
+def test_bad_arguments_create_no_output_folder(small_cfg, tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["sweep", small_cfg, "--out", str(out), "--samples", "-1"]) == 2
+    assert "--samples" in capsys.readouterr().err and not out.exists()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("cells,capacity_mAh,mass_g\n")
+    assert main(["fit-battery", str(bad), "--out", str(out)]) == 2
+    assert not out.exists()  # a failed fit leaves no folder behind
+
+
+def test_out_naming_a_file_is_refused(small_cfg, tmp_path, capsys):
+    target = tmp_path / "afile"
+    target.write_text("keep")
+    assert main(["sweep", small_cfg, "--out", str(target)]) == 2
+    assert "not a folder" in capsys.readouterr().err and target.read_text() == "keep"
+
+
+def test_every_output_counts_and_stale_ones_go(small_cfg, tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "power_vs_time.png").write_bytes(b"mine")  # only a figure is there
+    assert main(["sweep", small_cfg, "--out", str(out)]) == 2
+    assert (out / "power_vs_time.png").read_bytes() == b"mine"
+    assert main(["sweep", small_cfg, "--out", str(out), "--force", "--samples", "4"]) == 0
+    assert (out / "uncertainty_bands.png").is_file()
+    capsys.readouterr()
+    # a rerun without the Monte Carlo must not leave the old bands beside the new sweep
+    assert main(["sweep", small_cfg, "--out", str(out), "--force"]) == 0
+    assert not (out / "uncertainty_bands.png").exists()
+    assert "removed" in capsys.readouterr().out
+
+
+def test_last_resort_handler_gives_one_line_and_debug_the_traceback(monkeypatch, capsys):
+    import stagedrone_jax.cli as cli
+
+    def boom(args):
+        raise RuntimeError("something unforeseen")
+
+    monkeypatch.setattr(cli, "cmd_init", boom)
+    assert cli.main(["init", "x.toml"]) == 2
+    err = capsys.readouterr().err
+    assert "RuntimeError: something unforeseen" in err and "Traceback" not in err
+    with pytest.raises(RuntimeError):
+        cli.main(["--debug", "init", "x.toml"])
