@@ -111,6 +111,28 @@ def _check_rows(path: PathLike, names, data: np.ndarray, lines) -> None:
             raise PolarFileError(path, lines[i], f"column {name!r} = {data[i, j]:g}: {allowed}")
 
 
+def _three_column_rows(path, rows, names, short_message, empty_message, n_lines) -> np.ndarray:
+    """(n, 3) array of the first three numbers of each data row, checked by :func:`_check_rows`.
+
+    ``rows``: (line number, line, tokens) of the data lines a reader kept; a row with fewer than
+    three tokens or a non-number is a PolarFileError naming the line, and so is a file with none.
+    """
+    values, linenos = [], []
+    for lineno, line, tokens in rows:
+        if len(tokens) < 3:
+            raise PolarFileError(path, lineno, f"{short_message}, got {line!r}")
+        try:
+            values.append((float(tokens[0]), float(tokens[1]), float(tokens[2])))
+        except ValueError:
+            raise PolarFileError(path, lineno, f"non-numeric data row {line.strip()!r}") from None
+        linenos.append(lineno)
+    if not values:
+        raise PolarFileError(path, n_lines, empty_message)
+    data = np.array(values)
+    _check_rows(path, names, data, linenos)
+    return data
+
+
 def _check_re(path: PathLike, line: int | None, re_value: float, allow_zero: bool = False) -> None:
     low = "0 <= Re" if allow_zero else "0 < Re"
     ok = math.isfinite(re_value) and (re_value >= 0 if allow_zero else re_value > 0)
@@ -334,25 +356,19 @@ def read_xfoil_polar(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, np.
                 stacklevel=2,
             )
 
-    rows: list[tuple[float, float, float]] = []
-    linenos: list[int] = []
-    for i in range(header_line + 1, len(lines)):
-        tokens = lines[i].split()
-        if not tokens or set(lines[i].strip()) <= set("- "):
-            continue  # blank or dashes line
-        if len(tokens) < 3:
-            raise PolarFileError(path, i + 1, f"expected at least 3 columns, got {lines[i]!r}")
-        try:
-            rows.append((float(tokens[0]), float(tokens[1]), float(tokens[2])))
-        except ValueError:
-            raise PolarFileError(
-                path, i + 1, f"non-numeric data row {lines[i].strip()!r}"
-            ) from None
-        linenos.append(i + 1)
-    if not rows:
-        raise PolarFileError(path, len(lines), "no data rows after the column header")
-    data = np.array(rows)
-    _check_rows(path, ("alpha", "CL", "CD"), data, linenos)
+    rows = (
+        (i + 1, line, line.split())
+        for i, line in enumerate(lines[header_line + 1 :], start=header_line + 1)
+        if line.split() and not set(line.strip()) <= set("- ")  # skip blank or dashes lines
+    )
+    data = _three_column_rows(
+        path,
+        rows,
+        ("alpha", "CL", "CD"),
+        "expected at least 3 columns",
+        "no data rows after the column header",
+        len(lines),
+    )
     return float(re_value), data[:, 0], data[:, 1], data[:, 2]
 
 
@@ -450,25 +466,14 @@ def read_ccblade_table(path: PathLike) -> tuple[float, np.ndarray, np.ndarray, n
         float(lines[2].split()[0])
     except (ValueError, IndexError):
         raise PolarFileError(path, 3, f"expected the Mach number, got {lines[2]!r}") from None
-    rows: list[tuple[float, float, float]] = []
-    linenos: list[int] = []
-    for i in range(3, len(lines)):
-        tokens = lines[i].replace(",", " ").split()
-        if not tokens:
-            continue
-        if len(tokens) < 3:
-            raise PolarFileError(path, i + 1, f"expected 'alpha cl cd [cm]', got {lines[i]!r}")
-        try:
-            rows.append((float(tokens[0]), float(tokens[1]), float(tokens[2])))
-        except ValueError:
-            raise PolarFileError(
-                path, i + 1, f"non-numeric data row {lines[i].strip()!r}"
-            ) from None
-        linenos.append(i + 1)
-    if not rows:
-        raise PolarFileError(path, len(lines), "no data rows")
-    data = np.array(rows)
-    _check_rows(path, ("alpha", "cl", "cd"), data, linenos)
+    rows = (
+        (i + 1, line, line.replace(",", " ").split())
+        for i, line in enumerate(lines[3:], start=3)
+        if line.replace(",", " ").split()
+    )
+    data = _three_column_rows(
+        path, rows, ("alpha", "cl", "cd"), "expected 'alpha cl cd [cm]'", "no data rows", len(lines)
+    )
     return re_value, data[:, 0], data[:, 1], data[:, 2]
 
 
