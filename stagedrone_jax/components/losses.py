@@ -50,6 +50,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from stagedrone_jax.numerics.interp import clamped_interp
+from stagedrone_jax.numerics.units import as_float as _f
 
 __all__ = [
     "Losses",
@@ -59,10 +60,6 @@ __all__ = [
     "stage_battery",
     "single_pack_battery",
 ]
-
-
-def _f(x) -> Array:
-    return jnp.asarray(x, dtype=jnp.result_type(float))
 
 
 class Losses(eqx.Module):
