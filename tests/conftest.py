@@ -16,3 +16,30 @@ enable_compilation_cache()
 REPO = pathlib.Path(__file__).resolve().parents[1]
 TEST_DATA = REPO / "tests" / "data"
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+#: a small, valid case (the paper's 7 kg quad, 8 stage counts) that tests vary by text edits
+SMALL_CASE_TOML = """\
+[case]
+name = "small_quad"
+
+[vehicle]
+takeoff_mass_kg = 7.0
+battery_fraction = 0.75
+
+[rotor]
+radius_m = 0.30
+solidity = 0.07
+twist_deg = 25.0
+pitch_075_deg = 10.5
+
+[motor]
+efficiency = 0.877
+
+[battery]
+cells = 6
+
+[mission]
+target_endurance_min = 150.0
+max_stages = 8
+plot_stages = [1, 2]
+"""

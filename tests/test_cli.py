@@ -16,6 +16,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import SMALL_CASE_TOML as SMALL
 
 from stagedrone_jax import cli
 from stagedrone_jax.app import case as results
@@ -25,32 +26,6 @@ from stagedrone_jax.io.config import ConfigError, config_to_toml, load_config, p
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PYTHON = sys.executable
-
-SMALL = """\
-[case]
-name = "cli_quad"
-
-[vehicle]
-takeoff_mass_kg = 7.0
-battery_fraction = 0.75
-
-[rotor]
-radius_m = 0.30
-solidity = 0.07
-twist_deg = 25.0
-pitch_075_deg = 10.5
-
-[motor]
-efficiency = 0.877
-
-[battery]
-cells = 6
-
-[mission]
-target_endurance_min = 150.0
-max_stages = 8
-plot_stages = [1, 2]
-"""
 
 
 def _strict_json(text: str):

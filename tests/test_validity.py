@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import SMALL_CASE_TOML as SMALL
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -47,32 +48,6 @@ from stagedrone_jax.io.pack_files import load_models
 from stagedrone_jax.io.polar_files import PolarFileError, load_polar, load_polar_csv
 from stagedrone_jax.system.staging import SweepResult, best_index, run_stages, sweep_target
 from stagedrone_jax.system.vehicle import Propulsion, Vehicle
-
-SMALL = """\
-[case]
-name = "validity"
-
-[vehicle]
-takeoff_mass_kg = 7.0
-battery_fraction = 0.75
-
-[rotor]
-radius_m = 0.30
-solidity = 0.07
-twist_deg = 25.0
-pitch_075_deg = 10.5
-
-[motor]
-efficiency = 0.877
-
-[battery]
-cells = 6
-
-[mission]
-target_endurance_min = 150.0
-max_stages = 8
-plot_stages = [1, 2]
-"""
 
 #: how the run-time check of a compiled call (equinox.error_if under jax.jit) reaches the caller:
 #: jaxlib reports the failed host callback as a JaxRuntimeError or, for a call it runs

@@ -7,6 +7,7 @@ import os
 import stat
 
 import pytest
+from conftest import SMALL_CASE_TOML as SMALL
 
 from stagedrone_jax.cli import main
 from stagedrone_jax.io.writer import OutputError, atomic_write_bytes, atomic_write_text
@@ -62,28 +63,6 @@ def test_rotor_json_needs_force_and_never_replaces_a_device(tmp_path, capsys):
     assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
     assert main(["rotor", cfg, "--rpm", "3000", "--json", str(out), "--force"]) == 0
     assert '"points"' in out.read_text()
-
-
-SMALL = """\
-[case]
-name = "out_set"
-[vehicle]
-takeoff_mass_kg = 7.0
-battery_fraction = 0.75
-[rotor]
-radius_m = 0.30
-solidity = 0.07
-twist_deg = 25.0
-pitch_075_deg = 10.5
-[motor]
-efficiency = 0.877
-[battery]
-cells = 6
-[mission]
-target_endurance_min = 150.0
-max_stages = 6
-plot_stages = [1, 2]
-"""
 
 
 @pytest.fixture
