@@ -9,6 +9,9 @@ Where: ``$STAGEDRONE_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/stagedrone_jax/j
 ``~/.cache/stagedrone_jax/jax``). ``STAGEDRONE_CACHE_DIR=off`` (or ``0``, ``none``, ``false``)
 or ``stagedrone --no-cache`` switches it off. Deleting the folder is always safe.
 
+Beside the compiled programs, ``programs/`` keeps traced ones (:mod:`.program_cache`), so a
+repeated command skips Python tracing as well; the same switch turns both on and off.
+
 Safety: a cached program is the compiled form of the same computation, so results are
 byte-identical with and without it (tested). Two runs may share the folder: an entry is only
 ever added, never rewritten, and an entry that cannot be read (damaged, or half-written by a run
@@ -21,6 +24,8 @@ import os
 import pathlib
 import sys
 import warnings
+
+from stagedrone_jax.io import program_cache
 
 __all__ = ["ENV_VAR", "cache_dir_from_env", "enable_compilation_cache"]
 
@@ -88,4 +93,5 @@ def enable_compilation_cache(path: pathlib.Path | str | None = "env") -> pathlib
     jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
     if not isinstance(warnings.showwarning, _DamagedEntryNotice):
         warnings.showwarning = _DamagedEntryNotice(folder)
+    program_cache.set_folder(folder / "programs")  # traced programs, beside the compiled ones
     return folder

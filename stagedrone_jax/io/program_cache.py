@@ -1,0 +1,253 @@
+"""Traced programs kept on disk, so a repeated command skips Python tracing as well as XLA.
+
+The persistent compilation cache (:mod:`.compile_cache`) saves the XLA compile, but a command
+still traces its program in Python first, and tracing the sweep (the BEMT inside the power
+curve, the staging scans) takes longer than everything else a warm ``stagedrone sweep`` does.
+:func:`call` keeps the traced program as a serialized ``jax.export`` artefact (StableHLO) in
+``<compilation cache>/programs/`` and, on the next run with the same key, calls the
+deserialized program instead of tracing; its compile is then a compilation-cache hit.
+
+The key is a SHA-256 of everything that decides the traced program: the program's name and
+static arguments, the structure of the arguments (the PyTree definition, which includes the
+static fields of the model modules) and the shape and dtype of every array, the source of every
+module of this package, the JAX and jaxlib versions, the backend, and the JAX flags that change
+tracing (x64, rank promotion, matmul precision). A changed source file or JAX release is a new
+key, never a stale program.
+
+Safety, as for the compilation cache: an entry is only ever added (written to a temporary file,
+then renamed); an entry that cannot be read or does not fit the call is ignored with a one-line
+notice and the program is traced again. With the cache off (``STAGEDRONE_CACHE_DIR=off``,
+``--no-cache``) nothing here runs. Results are byte-identical either way (tested:
+tests/test_compile_cache.py).
+
+Outputs must be nested dicts and tuples of arrays (the caller converts modules to tuples of
+their fields and back, which keeps the leaves in the order ``jax.jit`` returns them, so the
+compiled program is the same one): those rebuild from the list of their key paths, stored beside
+the program, with no pickle.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import json
+import os
+import pathlib
+import sys
+import tempfile
+
+__all__ = ["call", "folder", "set_folder"]
+
+_FOLDER: pathlib.Path | None = None
+_LOADED: dict[str, tuple] = {}  # key -> (jitted call of the deserialized program, out paths)
+_MAGIC = b"stagedrone-program-v1\n"
+
+
+def set_folder(path: pathlib.Path | None) -> None:
+    """Where programs are kept (None: off). :func:`~.compile_cache.enable_compilation_cache`
+    sets it to ``<its folder>/programs``."""
+    global _FOLDER
+    _FOLDER = None if path is None else pathlib.Path(path)
+
+
+def folder() -> pathlib.Path | None:
+    return _FOLDER
+
+
+@functools.cache
+def _source_digest() -> str:
+    """SHA-256 over the package's Python sources (path and bytes of each, sorted)."""
+    root = pathlib.Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(b"\0")
+        h.update(p.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _aval(x):
+    import jax
+
+    typeof = getattr(jax, "typeof", None)  # jax >= 0.6; before: the core function
+    return typeof(x) if typeof is not None else jax.core.get_aval(x)
+
+
+def _key(name: str, static: dict, treedef, leaves) -> str:
+    import jax
+    import jaxlib
+
+    parts = {
+        "name": name,
+        "static": sorted((k, repr(v)) for k, v in static.items()),
+        "tree": str(treedef),
+        "leaves": [repr(_aval(x)) for x in leaves],  # shape, dtype and weak type
+        "source": _source_digest(),
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "backend": jax.default_backend(),
+        "devices": jax.device_count(),
+        "flags": [
+            bool(jax.config.jax_enable_x64),
+            str(jax.config.jax_numpy_rank_promotion),
+            str(jax.config.jax_default_matmul_precision),
+        ],
+    }
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def _flatten_out(tree, prefix=()):
+    """[(path, array)] of nested dicts (keys sorted, as JAX flattens them) and tuples (in
+    order) of arrays: the leaves in the order ``jax.jit`` itself would return them."""
+    if isinstance(tree, dict):
+        out = []
+        for k in sorted(tree):
+            if not isinstance(k, str):
+                raise TypeError(f"program output key {k!r}: must be a string")
+            out += _flatten_out(tree[k], (*prefix, k))
+        return out
+    if isinstance(tree, tuple):
+        out = []
+        for i, v in enumerate(tree):
+            out += _flatten_out(v, (*prefix, i))
+        return out
+    return [(prefix, tree)]
+
+
+def _unflatten_out(paths, values):
+    """The nested dicts and tuples back from :func:`_flatten_out`'s paths and the values."""
+    root: dict = {}
+    for path, v in zip(paths, values, strict=True):
+        node = root
+        keys = ("", *path)
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+        node[keys[-1]] = v
+
+    def build(node):
+        if not isinstance(node, dict):
+            return node
+        if node and all(isinstance(k, int) for k in node):
+            return tuple(build(node[i]) for i in range(len(node)))
+        return {k: build(v) for k, v in node.items()}
+
+    return build(root[""])
+
+
+def _notice(text: str) -> None:
+    print(f"stagedrone: notice: {text}", file=sys.stderr)
+
+
+def _load(path: pathlib.Path, n_in: int):
+    import jax
+
+    blob = path.read_bytes()
+    if not blob.startswith(_MAGIC):
+        raise ValueError("not a program file")
+    head, _, body = blob[len(_MAGIC) :].partition(b"\n")
+    meta = json.loads(head)
+    # a flatbuffer is not self-checking: a cut or damaged one could deserialize to another program
+    if hashlib.sha256(body).hexdigest() != meta["sha256"]:
+        raise ValueError("damaged (checksum mismatch)")
+    paths = [tuple(p) for p in meta["out_paths"]]
+    exported = jax.export.deserialize(bytearray(body))
+    if len(exported.in_avals) != n_in or len(exported.out_avals) != len(paths):
+        raise ValueError("program does not fit the call")
+    return jax.jit(exported.call), paths
+
+
+def _store(path: pathlib.Path, exported, paths) -> None:
+    body = bytes(exported.serialize())
+    meta = {"out_paths": [list(p) for p in paths], "sha256": hashlib.sha256(body).hexdigest()}
+    data = _MAGIC + json.dumps(meta).encode() + b"\n" + body
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".prog")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)  # another run may have written the same key: same content
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+_JITTED: dict = {}  # (fn, constants digest, static names) -> jax.jit of fn with the constants
+
+
+def _constants_digest(consts) -> str:
+    """SHA-256 of the constants' structure and of every leaf's dtype, shape and bytes."""
+    import jax
+    import numpy as np
+
+    leaves, treedef = jax.tree_util.tree_flatten(consts)
+    h = hashlib.sha256(str(treedef).encode())
+    for x in leaves:
+        a = np.asarray(x)
+        h.update(f"{a.dtype}{a.shape}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _jitted(fn, consts, digest, static_names):
+    import jax
+
+    key = (fn, digest, static_names)
+    if key not in _JITTED:
+        _JITTED[key] = jax.jit(functools.partial(fn, *consts), static_argnames=static_names)
+    return _JITTED[key]
+
+
+def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
+    """``fn(*args, **static)`` compiled, through the program kept on disk for this key when
+    there is one; without a folder, ``jax.jit(fn)`` as usual.
+
+    ``fn`` is jit-able and returns nested dicts and tuples of arrays; ``static``: hashable
+    keyword arguments; ``name`` names the program in the key and the file name (one name per
+    ``fn``); ``consts``: leading arguments of ``fn`` taken as constants of the program (closed
+    over, as a caller's ``jax.jit(lambda ...)`` would, so XLA folds them), keyed by their
+    bytes."""
+    import jax
+
+    digest = _constants_digest(consts) if consts else ""
+    if _FOLDER is None:
+        return _jitted(fn, consts, digest, tuple(sorted(static)))(*args, **static)
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    key = _key(name, {**static, "constants": digest}, treedef, leaves)
+    hit = _LOADED.get(key)
+    path = _FOLDER / f"{name}-{key[:32]}.prog"
+    if hit is None and path.is_file():
+        try:
+            hit = _load(path, len(leaves))
+        except Exception as exc:  # damaged, half-written, another version's: trace again
+            _notice(f"a stored program could not be used ({path.name}: {exc}); tracing again")
+    if hit is not None:
+        jitted, paths = hit
+        _LOADED[key] = hit
+        return _unflatten_out(paths, jitted(*leaves))
+    paths_box: list = []
+
+    def flat(*lv):
+        out = fn(*consts, *jax.tree_util.tree_unflatten(treedef, lv), **static)
+        items = _flatten_out(out)
+        paths_box[:] = [p for p, _ in items]
+        return [v for _, v in items]
+
+    try:
+        exported = jax.export.export(jax.jit(flat))(*leaves)
+    except Exception as exc:  # noqa: BLE001 - e.g. a primitive export cannot serialize
+        _notice(f"{name}: no stored program ({type(exc).__name__}: {exc}); compiled as usual")
+        return _jitted(fn, consts, digest, tuple(sorted(static)))(*args, **static)
+    paths = list(paths_box)
+    try:
+        _store(path, exported, paths)
+    except (OSError, ImportError, ValueError) as exc:  # ImportError: no flatbuffers
+        _notice(f"a traced program could not be stored ({exc}); the next run traces again")
+    jitted = jax.jit(exported.call)
+    _LOADED[key] = (jitted, paths)
+    return _unflatten_out(paths, jitted(*leaves))

@@ -1,0 +1,123 @@
+"""Traced programs kept on disk (io/program_cache.py): the same answer as a plain jit, a new key
+for anything that changes the program, and a damaged or foreign file is never trusted.
+
+Small functions only (each compile is milliseconds); the whole sweep through the stored program
+is tests/test_compile_cache.py (subprocesses, byte-identical outputs)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from stagedrone_jax.io import program_cache as pc
+
+
+def _model(x, scale, *, power: int):
+    return {"y": (scale * jnp.sin(x)) ** power, "parts": (x + 1.0, {"n": jnp.sum(x)})}
+
+
+def _with_table(table, x):
+    return {"y": jnp.interp(x, table[0], table[1])}
+
+
+@pytest.fixture
+def folder(tmp_path):
+    before = pc.folder()
+    pc.set_folder(tmp_path / "programs")
+    pc._LOADED.clear()
+    yield tmp_path / "programs"
+    pc.set_folder(before)
+    pc._LOADED.clear()
+
+
+def _same(a, b):
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    assert ta == tb
+    for u, v in zip(la, lb, strict=True):
+        assert np.asarray(u).dtype == np.asarray(v).dtype
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
+
+
+def test_flatten_round_trip_keeps_dicts_and_tuples():
+    tree = {"b": (1, 2, {"z": 3, "a": 4}), "a": 5}
+    items = pc._flatten_out(tree)
+    assert [p for p, _ in items] == [("a",), ("b", 0), ("b", 1), ("b", 2, "a"), ("b", 2, "z")]
+    assert pc._unflatten_out([p for p, _ in items], [v for _, v in items]) == tree
+
+
+def test_stored_program_gives_the_plain_jit_answer_and_is_reused(folder, capsys):
+    x = jnp.linspace(0.0, 1.0, 7)
+    args, static = (x, 2.5), {"power": 3}
+    plain = jax.jit(_model, static_argnames=("power",))(*args, **static)
+    first = pc.call("model", _model, args, static)  # traced, exported and stored
+    [stored] = list(folder.iterdir())
+    assert stored.name.startswith("model-") and stored.suffix == ".prog"
+    pc._LOADED.clear()  # as a new process: read back from the file
+    second = pc.call("model", _model, args, static)
+    _same(first, plain)
+    _same(second, plain)
+    assert "notice" not in capsys.readouterr().err
+    assert len(list(folder.iterdir())) == 1  # the second call added nothing
+
+
+def test_every_part_of_the_key_makes_a_new_program(folder, monkeypatch):
+    x = jnp.linspace(0.0, 1.0, 7)
+    pc.call("model", _model, (x, 2.5), {"power": 3})
+    pc.call("model", _model, (x, 2.5), {"power": 2})  # a static argument
+    pc.call("model", _model, (jnp.linspace(0.0, 1.0, 8), 2.5), {"power": 3})  # a shape
+    pc.call("model", _model, (x.astype(jnp.float32), 2.5), {"power": 3})  # a dtype
+    pc.call("model", _model, (x, np.float64(2.5)), {"power": 3})  # weak vs strong type
+    monkeypatch.setattr(pc, "_source_digest", lambda: "an edited source")
+    pc.call("model", _model, (x, 2.5), {"power": 3})  # the package's source
+    assert len(list(folder.iterdir())) == 6
+
+
+def test_constants_are_part_of_the_program_and_of_the_key(folder):
+    t1 = (jnp.array([0.0, 1.0]), jnp.array([0.0, 10.0]))
+    t2 = (jnp.array([0.0, 1.0]), jnp.array([0.0, 20.0]))
+    x = jnp.asarray(0.25)
+    a = pc.call("table", _with_table, (x,), {}, (t1,))
+    b = pc.call("table", _with_table, (x,), {}, (t2,))
+    assert float(a["y"]) == 2.5 and float(b["y"]) == 5.0
+    assert len(list(folder.iterdir())) == 2
+    # a constant is folded into the program: one input, not three
+    pc._LOADED.clear()
+    jitted, _ = pc._load(next(iter(folder.iterdir())), 1)
+    assert jitted is not None
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda b: b[: len(b) // 2],  # cut short (a run killed while writing)
+        lambda b: b[:-40] + b"\x00" * 40,  # garbage inside the program
+        lambda b: b"not a program at all",
+    ],
+)
+def test_a_damaged_program_is_never_trusted(folder, capsys, damage):
+    x = jnp.linspace(0.0, 1.0, 7)
+    good = pc.call("model", _model, (x, 2.5), {"power": 3})
+    [path] = list(folder.iterdir())
+    path.write_bytes(damage(path.read_bytes()))
+    pc._LOADED.clear()
+    again = pc.call("model", _model, (x, 2.5), {"power": 3})
+    _same(again, good)
+    assert "a stored program could not be used" in capsys.readouterr().err
+    pc._LOADED.clear()  # and it was stored anew
+    pc.call("model", _model, (x, 2.5), {"power": 3})
+    assert "notice" not in capsys.readouterr().err
+
+
+def test_off_is_a_plain_jit_and_writes_nothing(tmp_path):
+    before = pc.folder()
+    pc.set_folder(None)
+    try:
+        x = jnp.linspace(0.0, 1.0, 7)
+        out = pc.call("model", _model, (x, 2.5), {"power": 3})
+        _same(out, jax.jit(_model, static_argnames=("power",))(x, 2.5, power=3))
+    finally:
+        pc.set_folder(before)
+    assert not any(tmp_path.iterdir())
