@@ -323,7 +323,11 @@ def write_markdown(results, exp_fm, apc, apc_res, ns, conv, ideal_rows, curves):
         "thin cambered section,",
         "and XFOIL at Re = 3e4 with free transition carries a long laminar separation bubble. The",
         "data README notes that published BEMT codes deviate noticeably from this propeller; the",
-        "test asserts only sanity (within 50 %). Nothing was tuned.",
+        "test (tests/test_bemt.py) holds every point within 1.5 points of this measured range and "
+        "the",
+        "mean within 1 point, so a change that moves the model fails it; the run also sets the "
+        "Reynolds",
+        "and angle-of-attack notices (notices = 160). Nothing was tuned.",
         "",
         "![APC 4.2x4](img/apc42x4_ct_cp.png)",
         "",

@@ -85,6 +85,17 @@ def _prepare_out(out: pathlib.Path, force: bool, names: list[str]) -> None:
         )
 
 
+def _check_memory(cfg, command: str, **sizes) -> None:
+    """Refuse, before anything is created, a run whose estimated peak memory exceeds what is
+    available (app/memory_estimate.py): exit 2 naming the size that drives it."""
+    from stagedrone_jax.app.memory_estimate import MemoryEstimateError, estimate_memory
+
+    try:
+        estimate_memory(cfg, command, **sizes)
+    except MemoryEstimateError as exc:
+        raise UserError(str(exc)) from None
+
+
 def _floats(text: str, what: str) -> list[float]:
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
@@ -103,6 +114,35 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _within(field, v: float) -> bool:
+    """``v`` finite and inside the schema field's [min, max] (open where the field says)."""
+    if not math.isfinite(v):
+        return False
+    if field.min is not None and not (v >= field.min if field.min_inclusive else v > field.min):
+        return False
+    return field.max is None or (v <= field.max if field.max_inclusive else v < field.max)
+
+
+def _fields(module) -> tuple:
+    """A module's fields, in its own leaf order (the compiled program stays the same)."""
+    import dataclasses
+
+    return tuple(getattr(module, f.name) for f in dataclasses.fields(module))
+
+
+def _rotor_at_rpm(polar, options, rotor, rpm, atmosphere):
+    from stagedrone_jax.aero.bemt import hover
+
+    return _fields(hover(rotor, polar, rpm, atmosphere, options=options, check=False))
+
+
+def _rotor_at_thrust(polar, options, rotor, thrust_N, atmosphere):
+    from stagedrone_jax.aero.bemt import hover_at_thrust
+
+    perf = hover_at_thrust(rotor, polar, thrust_N, atmosphere, options=options, check=False)
+    return _fields(perf)
+
+
 def cmd_rotor(args) -> int:
     if args.json:  # before any work: refuse what would be lost
         from stagedrone_jax.io.writer import check_replaceable
@@ -114,10 +154,9 @@ def cmd_rotor(args) -> int:
     import dataclasses
     import warnings
 
-    import jax
     import jax.numpy as jnp
 
-    from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus, hover, hover_at_thrust
+    from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus
     from stagedrone_jax.components.atmosphere import Atmosphere
     from stagedrone_jax.io.builders import build_polar, build_rotor
     from stagedrone_jax.io.config import load_config
@@ -131,9 +170,12 @@ def cmd_rotor(args) -> int:
         "viscosity_Pa_s": args.viscosity_Pa_s,
         "speed_of_sound_m_s": args.speed_of_sound_m_s,
     }
-    for name, v in air.items():
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise UserError(f"--{name.replace('_', '-')} = {v}: must be finite and > 0")
+    from stagedrone_jax.io.config.document import BY_SECTION
+
+    for name, v in air.items():  # the [atmosphere] keys' own ranges (one source of truth)
+        f = BY_SECTION["atmosphere"][name]
+        if v is not None and not _within(f, v):
+            raise UserError(f"--{name.replace('_', '-')} = {v}: allowed {f.allowed_text()}")
     if args.polar_re is not None and not (math.isfinite(args.polar_re) and args.polar_re > 0):
         raise UserError(f"--polar-re = {args.polar_re}: must be finite and > 0")
     # a polar file's notices (a partial alpha range extended) are printed as notices, once
@@ -213,8 +255,18 @@ def cmd_rotor(args) -> int:
                 f"Mach {v / rpm_limit:.4g} ({mach_rule})"
             )
     # inputs checked above: the compiled programs carry no run-time checks (cache-friendly)
-    at_rpm = jax.jit(lambda r, n, a: hover(r, polar, n, a, options=opts, check=False))
-    at_thrust = jax.jit(lambda r, t, a: hover_at_thrust(r, polar, t, a, options=opts, check=False))
+    from stagedrone_jax.aero.bemt import RotorPerformance
+    from stagedrone_jax.io import program_cache
+
+    # the polar and the options are constants of the programs, as in a jit of a closure
+    def at_rpm(r, n, a):
+        out = program_cache.call("rotor_at_rpm", _rotor_at_rpm, (r, n, a), {}, (polar, opts))
+        return RotorPerformance(*out)
+
+    def at_thrust(r, t, a):
+        out = program_cache.call("rotor_at_thrust", _rotor_at_thrust, (r, t, a), {}, (polar, opts))
+        return RotorPerformance(*out)
+
     points = []
     for coll, (kind, value) in itertools.product(
         collectives, [("rpm", v) for v in rpms] + [("thrust", v) for v in thrusts]
@@ -279,6 +331,11 @@ def cmd_rotor(args) -> int:
             "a blade station's angle of attack is outside the polar's data (the table there is "
             "an extrapolation, e.g. Viterna)",
         ),
+        (
+            RotorStatus.MACH_ABOVE_DRAG_RISE,
+            "a blade station's Mach number is above the drag rise, where the incompressible "
+            "polar does not hold",
+        ),
     ):
         if notices & int(bit):
             print(f"notice {int(bit)} ({bit.name}): {text}", file=sys.stderr)
@@ -306,6 +363,7 @@ def cmd_sweep(args) -> int:
     if args.seed is not None and not 0 <= args.seed < 2**31:
         raise UserError(f"--seed = {args.seed}: allowed 0..2147483647")
     cfg = load_config(args.config)
+    _check_memory(cfg, "sweep", samples=args.samples)
     out = pathlib.Path(args.out)
     with _locked_out(out, "sweep"):
         _prepare_out(out, args.force, list(SWEEP_OUTPUTS))
@@ -441,11 +499,12 @@ def cmd_init(args) -> int:
     from stagedrone_jax.io.config import write_starter_config
 
     try:
-        path = write_starter_config(args.path, force=args.force)
+        path = write_starter_config(args.path, force=args.force, minimal=args.minimal)
     except FileExistsError:
         raise UserError(f"{args.path}: exists; use --force to overwrite") from None
+    kind = "a minimal" if args.minimal else "a commented"
     print(
-        f"wrote {path} (a commented starter config; edit it, then "
+        f"wrote {path} ({kind} starter config, realistic losses on; edit it, then "
         f"`stagedrone sweep {path} --out out`)"
     )
     return 0
@@ -473,6 +532,8 @@ def cmd_optimize(args) -> int:
             f"{args.config}: rotor.geometry_file is set; `optimize` designs parametric "
             "rotors only (give radius_m, solidity, twist_deg, pitch)"
         )
+    if not args.resume:  # a resumed run may be past the grid search the estimate counts
+        _check_memory(cfg, "optimize")
     with _locked_out(out, "optimize"):
         if args.force:
             (out / CHECKPOINT_NAME).unlink(missing_ok=True)
@@ -756,8 +817,9 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser(
         "init",
         help="write a commented starter config",
-        description="Write a starter case config (a 7 kg quadrotor) in which every key is "
-        "documented with its type, unit, allowed range and default.",
+        description="Write a starter case config (a 7 kg quadrotor, with the realistic loss "
+        "and hardware set on: docs/realistic_losses.md) in which every key is documented with "
+        "its type, unit, allowed range and default; --minimal writes only the keys it sets.",
     )
     i.add_argument(
         "path",
@@ -766,6 +828,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="file to write [default: stagedrone.toml]",
     )
     i.add_argument("--force", action="store_true", help="overwrite an existing file")
+    i.add_argument(
+        "--minimal",
+        action="store_true",
+        help="a short config: only the keys the starter sets, one line each with its unit",
+    )
     i.set_defaults(func=cmd_init)
 
     op = sub.add_parser(

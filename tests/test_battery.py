@@ -109,35 +109,51 @@ def test_jit_vmap_over_models():
     assert float(jm(models[2], 0.75)) == pytest.approx(float(models[2].capacity_mAh(0.75)))
 
 
+#: what pack.py's docstring and data/batteries/SOURCE.md state about the droneapp file (each is
+#: checked below against the raw file read with the csv module, not through the package)
+_DOC_PACK_COUNTS = {1: 36, 2: 20, 3: 33, 4: 31, 5: 11, 6: 34, 7: 5, 8: 8, 9: 3, 10: 6}
+_DOC_CONCAVE_A = {3: -6.7e-10, 4: -4.1e-10, 6: -3.7e-10}  # kg/mAh^2, pack.py docstring
+_DOC_PAPER_MEAN_EXCESS = {3: 0.185, 4: 0.171, 6: 0.113}  # paper fit / catalogue - 1, pack.py
+_DOC_PAPER_MEDIAN_RATIO = {3: 1.168, 4: 1.144, 6: 1.080}
+_DOC_PAPER_R2 = {3: 0.73, 4: 0.29, 6: 0.80}
+#: the paper's printed coefficients (a, b, c) of eqs 11-13 (Kim & Son 2025, sec. 2.2)
+_PAPER_PRINTED = {3: (1.5e-9, 8e-5, 0.011), 4: (1.8e-9, 10e-5, 0.012), 6: (7e-10, 1.4e-4, 0.033)}
+
+
 def test_fit_droneapp_catalogue():
+    """Every expected figure comes from the raw file (csv module + numpy.polyfit), none from the
+    package's output; the figures the docs quote are checked against that recomputation."""
+    raw_cells, raw_cap, _ = _droneapp_raw()
+    by_hand = _droneapp_by_hand()
+    counts = {int(n): int((raw_cells == n).sum()) for n in set(raw_cells.tolist())}
+    assert counts == _DOC_PACK_COUNTS  # the docs' counts are the file's
     cat = read_catalogue(DRONEAPP_CATALOGUE)
-    assert len(cat.cells) == 187
+    assert len(cat.cells) == len(raw_cells)
     fit = fit_catalogue(DRONEAPP_CATALOGUE)
-    # 9S has 3 packs: skipped with a warning
-    assert 9 not in fit and any(w.startswith("9S") for w in fit.warnings)
-    assert fit.n_used == 187 - 3 == sum(i["n_packs"] for i in fit.info.values())
-    expected_n = {3: 33, 4: 31, 6: 34}
-    for cells, n in expected_n.items():
+    # cell counts with fewer than 4 packs (fit_packs docstring) are skipped, each with a warning
+    skipped = sorted(n for n, k in counts.items() if k < 4)
+    assert skipped == [9]
+    assert sorted(fit) == sorted(by_hand) == sorted(n for n, k in counts.items() if k >= 4)
+    for n in skipped:
+        assert any(w.startswith(f"{n}S:") and "not fitted" in w for w in fit.warnings)
+    assert fit.n_used == sum(counts[n] for n in by_hand)
+    assert fit.n_used == sum(i["n_packs"] for i in fit.info.values())
+    for cells, (a, b, c, r2, std) in by_hand.items():
         m = fit[cells]
-        assert fit.info[cells]["n_packs"] == n
-        assert 0.95 < float(m.r2) < 1.0
-        assert 0.005 < float(m.residual_std_kg) < 0.2
+        assert fit.info[cells]["n_packs"] == counts[cells]
+        sel = raw_cap[raw_cells == cells]
         lo, hi = np.asarray(m.capacity_range_mAh)
-        cap, _ = cat.select(cells)
-        assert (lo, hi) == (cap.min(), cap.max())
-    # Recomputed independently: numpy.polyfit on the raw file read with the csv module.
-    for cells, (a, b, c, r2, std) in _droneapp_by_hand().items():
-        m = fit[cells]
+        assert (lo, hi) == (sel.min(), sel.max())
         assert float(m.a_kg_per_mAh2) == pytest.approx(a, rel=1e-8, abs=1e-16)
         assert float(m.b_kg_per_mAh) == pytest.approx(b, rel=1e-9)
         assert float(m.c_kg) == pytest.approx(c, rel=1e-8, abs=1e-12)
         assert float(m.r2) == pytest.approx(r2, rel=1e-10)
         assert float(m.residual_std_kg) == pytest.approx(std, rel=1e-9)
-    # The values the battery module docstring quotes.
-    assert float(fit[3].r2) == pytest.approx(0.971, abs=1e-3)
-    assert float(fit[4].r2) == pytest.approx(0.991, abs=1e-3)
-    assert float(fit[6].r2) == pytest.approx(0.991, abs=1e-3)
-    assert float(fit[6].residual_std_kg) == pytest.approx(0.0815, abs=1e-3)
+        if a < 0:  # a concave fit says where it peaks (fit_packs docstring)
+            assert any(w.startswith(f"{cells}S:") and "peak" in w for w in fit.warnings)
+    # the concave 3S/4S/6S fits the pack.py docstring quotes (to its two digits)
+    for cells, a_doc in _DOC_CONCAVE_A.items():
+        assert by_hand[cells][0] == pytest.approx(a_doc, abs=0.051e-10)
     only = fit_catalogue(DRONEAPP_CATALOGUE, cells=[4, 6])
     assert sorted(only) == [4, 6]
 
@@ -169,24 +185,33 @@ def _droneapp_by_hand():
     return out
 
 
+def _paper_on_raw():
+    """cells -> (n, mean ratio, median ratio, R^2) of the paper's printed fits on the raw file."""
+    cells, cap, mass = _droneapp_raw()
+    out = {}
+    for n, coef in _PAPER_PRINTED.items():
+        x, y = cap[cells == n], mass[cells == n]
+        pred = np.polyval(coef, x)
+        r2 = 1.0 - ((y - pred) @ (y - pred)) / ((y - y.mean()) @ (y - y.mean()))
+        out[n] = (len(x), (pred / y).mean(), np.median(pred / y), r2)
+    return out
+
+
 def test_paper_heavier_than_catalogue():
     """Field note: the paper's fits predict packs 11-18 % heavier than the droneapp catalogue."""
     cmp = paper_vs_catalogue(DRONEAPP_CATALOGUE)
     assert sorted(cmp) == [3, 4, 6]
     # recomputed from the paper's printed coefficients (eqs 11-13) on the raw file
-    cells, cap, mass = _droneapp_raw()
-    printed = {3: (1.5e-9, 8e-5, 0.011), 4: (1.8e-9, 10e-5, 0.012), 6: (7e-10, 1.4e-4, 0.033)}
-    for n, coef in printed.items():
-        x, y = cap[cells == n], mass[cells == n]
-        ratio = np.polyval(coef, x) / y
-        assert cmp[n]["n"] == len(x)
-        assert cmp[n]["mean_ratio"] == pytest.approx(ratio.mean(), rel=1e-12)
-        assert cmp[n]["median_ratio"] == pytest.approx(np.median(ratio), rel=1e-12)
-    assert cmp[3]["mean_ratio"] == pytest.approx(1.185, abs=1e-3)
-    assert cmp[4]["mean_ratio"] == pytest.approx(1.171, abs=1e-3)
-    assert cmp[6]["mean_ratio"] == pytest.approx(1.113, abs=1e-3)
-    for c in cmp.values():
-        assert 1.10 < c["mean_ratio"] < 1.19
+    for n, (count, mean, median, r2) in _paper_on_raw().items():
+        assert cmp[n]["n"] == count
+        assert cmp[n]["mean_ratio"] == pytest.approx(mean, rel=1e-12)
+        assert cmp[n]["median_ratio"] == pytest.approx(median, rel=1e-12)
+        assert cmp[n]["r2"] == pytest.approx(r2, rel=1e-10)
+        # the figures pack.py's docstring quotes, to the digits it prints
+        assert mean - 1.0 == pytest.approx(_DOC_PAPER_MEAN_EXCESS[n], abs=5e-4)
+        assert median == pytest.approx(_DOC_PAPER_MEDIAN_RATIO[n], abs=5e-4)
+        assert r2 == pytest.approx(_DOC_PAPER_R2[n], abs=5e-3)
+        assert 1.10 < mean < 1.19  # the "11-18 %" above
 
 
 def _write_synthetic(path, coefs, rng, noise_kg=0.0, voltage=False):
@@ -261,17 +286,33 @@ def test_json_round_trip(tmp_path):
     assert sorted(doc["models"]) == ["3", "4", "5", "6"]
     back = load_models(path)
     assert sorted(back) == [3, 4, 5, 6]
-    for k, m in models.items():
+    caps = np.array([1000.0, 5000.0, 12000.0])
+    for k, m in models.items():  # every model, whatever its kind, computes the same masses
         b = back[k]
         assert int(b.cells) == int(m.cells)
-    info = json.loads(path.read_text())["models"]
+        for name in ("a_kg_per_mAh2", "b_kg_per_mAh", "c_kg", "cell_voltage_V"):
+            np.testing.assert_array_equal(getattr(b, name), getattr(m, name), err_msg=name)
+        np.testing.assert_array_equal(np.asarray(b.mass_kg(caps)), np.asarray(m.mass_kg(caps)))
+    info = doc["models"]
+    by_hand = _droneapp_by_hand()
+    raw_cells, raw_cap, _ = _droneapp_raw()
     for k in (3, 6):  # where a fit came from travels with it in the file
-        assert info[str(k)]["n_packs"] == fit.info[k]["n_packs"] > 0
+        b, m = back[k], models[k]
+        assert info[str(k)]["n_packs"] == fit.info[k]["n_packs"] == int((raw_cells == k).sum())
         assert info[str(k)]["source"] == fit.info[k]["source"]
         for name in ("a_kg_per_mAh2", "b_kg_per_mAh", "c_kg", "cell_voltage_V", "r2"):
-            np.testing.assert_array_equal(getattr(b, name), getattr(m, name))
+            np.testing.assert_array_equal(getattr(b, name), getattr(m, name), err_msg=name)
         np.testing.assert_array_equal(b.capacity_range_mAh, m.capacity_range_mAh)
         np.testing.assert_array_equal(b.residual_std_kg, m.residual_std_kg)
+        # and the file holds the least-squares fit recomputed by hand (numpy.polyfit)
+        a, bb, c, r2, std = by_hand[k]
+        assert info[str(k)]["a_kg_per_mAh2"] == pytest.approx(a, rel=1e-8, abs=1e-16)
+        assert info[str(k)]["b_kg_per_mAh"] == pytest.approx(bb, rel=1e-9)
+        assert info[str(k)]["c_kg"] == pytest.approx(c, rel=1e-8, abs=1e-12)
+        sel = raw_cap[raw_cells == k]
+        np.testing.assert_array_equal(b.capacity_range_mAh, [sel.min(), sel.max()])
+        assert float(b.r2) == pytest.approx(r2, rel=1e-10)
+        assert float(b.residual_std_kg) == pytest.approx(std, rel=1e-9)
     assert not list((tmp_path / "sub").glob("*.tmp"))  # atomic write left no temp file
     (tmp_path / "junk.json").write_text('{"a": 1}')
     with pytest.raises(ValueError, match="junk.json"):
@@ -289,8 +330,10 @@ def test_plot_and_command(tmp_path):
     assert (tmp_path / "out" / "battery_fit.png").stat().st_size > 10_000
     json.dumps(summary, allow_nan=False)
     s6 = summary["cells"][6]
-    assert s6["n"] == 34 and s6["capacity_range_mAh"] == [1800.0, 30000.0]
-    assert s6["paper_mean_ratio"] == pytest.approx(1.113, abs=1e-3)
+    raw_cells, raw_cap, _ = _droneapp_raw()
+    sel = raw_cap[raw_cells == 6]
+    assert s6["n"] == len(sel) and s6["capacity_range_mAh"] == [sel.min(), sel.max()]
+    assert s6["paper_mean_ratio"] == pytest.approx(_paper_on_raw()[6][1], rel=1e-12)
     assert summary["cells"][1]["paper_mean_ratio"] is None
     assert load_models(summary["models_json"]).keys() == fit_catalogue(DRONEAPP_CATALOGUE).keys()
     table = format_fit_table(summary)

@@ -329,16 +329,109 @@ def test_ramasamy_torque(ramasamy_curves):
     assert np.sqrt(np.mean(err**2)) < 1.2e-3
 
 
-def test_apc_4x2_static_sanity():
+#: docs/validation.md section 2 (scripts/validate_bemt.py): model / UIUC measured - 1 over the 18
+#: static points of the APC 4.2x4, no swirl and with swirl (BemtOptions(swirl=True))
+APC_DOC_MEAN_DEV = {"CT": -0.288, "CP": -0.289, "CT_swirl": -0.363, "CP_swirl": -0.366}
+
+
+def _apc_deviations(opts):
+    """(CT, CP, notices) of the APC 4.2x4 at the UIUC rpms, and model / measured - 1 of each."""
     clarky = polar_io.load_polar("clarky_xfoil")
     rot = rotor_from_uiuc_file(APC / "apcff_4.2x4_geom.txt", radius_m=0.05334, n_blades=2)
     exp = np.loadtxt(APC / "apcff_4.2x4_static_0615rd.txt", skiprows=1)
     n = exp.shape[0]
     rots = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), rot)
-    perf = hover_rotors(rots, clarky, jnp.asarray(exp[:, 0]), None, DEFAULT)
+    perf = hover_rotors(rots, clarky, jnp.asarray(exp[:, 0]), None, opts)
+    assert np.all(np.asarray(perf.status) == 0)
     ct, cp = np.asarray(perf.CT_prop), np.asarray(perf.CP_prop)
-    assert np.all(ct > 0) and np.all(cp > 0)
-    # measured: CT 25-32 % low, CP 25-41 % low (blade Re 4e2..2.5e4 lies below the Clark Y
-    # table's 3e4, so the lookup clamps to the Re = 3e4 polar); sanity bound 50 %
-    assert np.all(np.abs(ct / exp[:, 1] - 1.0) < 0.5)
-    assert np.all(np.abs(cp / exp[:, 2] - 1.0) < 0.5)
+    return ct, cp, np.asarray(perf.notices), ct / exp[:, 1] - 1.0, cp / exp[:, 2] - 1.0
+
+
+def test_apc_4x2_static_held_to_its_measured_error():
+    """The APC 4.2x4 against the UIUC static data, held to the error it has today.
+
+    Measured (2026-12-17, this test's code: 24 UIUC stations, Clark Y XFOIL polars, no swirl;
+    the same figures as docs/validation.md section 2): model / measured - 1 is, over the 18
+    points, CT -28.8 % mean (-31.5 .. -25.1 %), CP -28.9 % mean (-40.8 .. -25.0 %). Every
+    station's Re (365 .. 24634) is below the table's 3e4, so the lookup clamps to the Re = 3e4
+    polar and the model's CT, CP do not depend on rpm; the spread is the measurement's. The
+    bounds sit 1.5 points outside the measured range per point and 1 point around the mean: a
+    change of the BEMT, the polar lookup or the geometry reader that moves the answer by more
+    than that fails here (the earlier check allowed +-50 %)."""
+    ct, cp, notices, dct, dcp = _apc_deviations(DEFAULT)
+    assert np.all((-0.330 < dct) & (dct < -0.236)), dct
+    assert np.all((-0.423 < dcp) & (dcp < -0.235)), dcp
+    assert abs(dct.mean() - APC_DOC_MEAN_DEV["CT"]) < 0.01, dct.mean()
+    assert abs(dcp.mean() - APC_DOC_MEAN_DEV["CP"]) < 0.01, dcp.mean()
+    # the cause the docs give: Re below the table at every rpm, so CT and CP are rpm-independent
+    assert np.all(notices & int(RotorStatus.RE_BELOW_TABLE)), notices
+    assert np.ptp(ct) <= 1e-9 * ct.mean() and np.ptp(cp) <= 1e-9 * cp.mean()
+
+
+# ---------------------------------------------------------------------------------------------
+# swirl and hub loss on (issue 18): each element against annular momentum, by hand
+# ---------------------------------------------------------------------------------------------
+
+SWIRL_HUB = BemtOptions(swirl=True, hub_loss=True)
+
+
+def _prandtl_by_hand(phi, r, n_blades, r_hub, hub):
+    """Prandtl's tip (and hub) factor F = (2/pi) arccos(exp(-f)), f_tip = (B/2) (1 - r) /
+    (r sin phi), f_hub = (B/2) (r - r_h) / (r_h sin phi) (Ning 2014, eqs 13-14; sin phi for phi,
+    as CCBlade)."""
+    s = np.abs(np.sin(phi))
+    f = 2.0 / np.pi * np.arccos(np.exp(-0.5 * n_blades * (1.0 - r) / (r * s)))
+    if hub:
+        f = f * 2.0 / np.pi * np.arccos(np.exp(-0.5 * n_blades * (r - r_hub) / (r_hub * s)))
+    return f
+
+
+@pytest.mark.slow  # two hover compiles (swirl + hub loss, and the default), about 12 s alone
+def test_swirl_and_hub_loss_elements_satisfy_annular_momentum(xfoil_polar):
+    """With swirl and hub loss on, every element's blade loads equal the annulus' momentum
+    balance, written here from momentum theory (Glauert; Leishman, Principles of Helicopter
+    Aerodynamics, 2nd ed., sec. 3.5; the torque from the swirl the wake carries away):
+
+        dT/dr = 4 pi rho r v^2 F,   dQ/dr = 4 pi rho r^3 v Omega a' F,
+
+    with v the axial induced velocity, a' = 1 - v / (Omega r tan phi) the swirl factor read off
+    the velocity triangle and F the hand-computed tip x hub factor. Neither equation is how the
+    code computes the loads (it integrates cl, cd over the element). The hub factor is really
+    applied (the tip-only balance misses at the root stations), a' > 0, and at the same rpm the
+    swirl's tangential slow-down costs thrust and figure of merit."""
+    rot = _rotor(X0)
+    rpm = 5000.0
+    p = hover_rotor(rot, xfoil_polar, rpm, None, SWIRL_HUB)
+    base = hover_rotor(rot, xfoil_polar, rpm, None, DEFAULT)
+    assert int(p.status) == 0 and int(base.status) == 0
+    rho, R = 1.225, float(rot.radius_m)  # Atmosphere() default: ISA sea level
+    omega = rpm * 2.0 * np.pi / 60.0
+    r, phi = np.asarray(p.r_R), np.asarray(p.phi_rad)
+    v = np.asarray(p.inflow_ratio) * omega * R
+    nb, r_hub = float(rot.n_blades), float(rot.root_cutout)
+    F = _prandtl_by_hand(phi, r, nb, r_hub, hub=True)
+    a_swirl = 1.0 - v / (omega * r * R * np.tan(phi))
+    dT = 4.0 * np.pi * rho * (r * R) * v**2 * F
+    dQ = 4.0 * np.pi * rho * (r * R) ** 3 * v * omega * a_swirl * F
+    np.testing.assert_allclose(np.asarray(p.dT_dr_N_per_m), dT, rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(p.dQ_dr_Nm_per_m), dQ, rtol=1e-10)
+    assert np.all(a_swirl > 1e-3) and np.all(a_swirl < 0.2)  # measured 0.006 .. 0.086
+    f_tip = _prandtl_by_hand(phi, r, nb, r_hub, hub=False)
+    assert np.max(f_tip / F) > 1.2  # the hub factor is in (measured 1.5 at the root station)
+    # without swirl the same velocity triangle gives a' = 0 (the paper's hover model)
+    v0 = np.asarray(base.inflow_ratio) * omega * R
+    np.testing.assert_allclose(v0, omega * r * R * np.tan(np.asarray(base.phi_rad)), rtol=1e-12)
+    # physics at the same rpm (measured: thrust -2.8 %, FM 0.677 -> 0.665)
+    assert float(p.thrust_N) < float(base.thrust_N) * 0.99
+    assert float(p.FM) < float(base.FM)
+
+
+@pytest.mark.slow  # a second compile of the APC batch (swirl on), about 6 s
+def test_apc_4x2_with_swirl_matches_the_documented_error():
+    """docs/validation.md section 2, swirl columns: CT -36.3 %, CP -36.6 % mean (measured the
+    same here, 2026-12-17: -36.34 %, -36.56 %); swirl lowers both at every rpm."""
+    ct, cp, _, dct, dcp = _apc_deviations(DEFAULT)
+    ct_s, cp_s, _, dct_s, dcp_s = _apc_deviations(BemtOptions(swirl=True))
+    assert abs(dct_s.mean() - APC_DOC_MEAN_DEV["CT_swirl"]) < 0.01, dct_s.mean()
+    assert abs(dcp_s.mean() - APC_DOC_MEAN_DEV["CP_swirl"]) < 0.01, dcp_s.mean()
+    assert np.all(ct_s < ct) and np.all(cp_s < cp)

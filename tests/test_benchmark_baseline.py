@@ -13,8 +13,9 @@ work and gets the same numbers. Checked on the paper's 7 kg case (configs/paper_
 4. the plain *direct* sweep (an RPM solve per stage, the plain way) against our engine, which
    replaces that solve with a Chebyshev power-curve fit: the fit smooths the small jumps of the
    Re-dependent BEMT (powercurve.py docstring: up to 1.5-2 % in shaft power next to a jump,
-   0.3 % typical), and a pack mass grows slightly faster than its capacity, so the pack-mass
-   difference is bounded by 3 % here; the measured value is reported in benchmarks/RESULTS.md.
+   0.3 % typical). The pack-mass difference is predicted from the curve's error measured at the
+   plain sweep's own stage thrusts, times the pack model's elasticity (exact to 1e-4 for one
+   stage, a bound for more); the measured value is reported in benchmarks/RESULTS.md.
 """
 
 import math
@@ -111,11 +112,46 @@ def test_plain_recursion_with_our_curve_equals_engine(setup):
 
 
 def test_plain_direct_sweep_close_to_engine(setup):
+    """The direct sweep differs from the engine by exactly what the curve fit's own error predicts.
+
+    The only difference between the plain direct sweep and the engine is the shaft power of each
+    stage: a BEMT RPM solve there, the Chebyshev power curve here (the previous test shows the
+    recursion itself agrees to 1e-11). So the difference is measured independently of the
+    recursion: ``e_i = P_bemt(T_i) / P_curve(T_i) - 1`` at the plain sweep's own stage thrusts
+    T_i, with the plain BEMT. Propagated through the pack model m = a C^2 + b C + c (C
+    proportional to P) at first order, a power error e changes a pack mass by eta e, with
+    eta = d ln m / d ln C = (2 a C^2 + b C) / m the pack model's elasticity. Hence:
+
+    - I = 1 (no weight feedback): ``M_direct / M_engine - 1 = eta e`` up to second-order terms
+      (eta (eta - 1) e^2 / 2, about 4e-6 here). Measured (paper_7kg, 2026-12-17): e = -0.577 %,
+      eta = 1.263, difference -0.728 %, predicted to 2e-6; checked to 1 % of the prediction
+      (it asserts no error size, so a better fit still passes), so a wrong power, pack model or
+      RPM solve in either code breaks it;
+    - I > 1: the total's error is the packs' errors eta_i e_i weighted by m_i / M, less what a
+      heavier early pack saves on the later, lighter stages (the opposite sign), so
+      ``|M_direct / M_engine - 1| <= max eta * max |e|`` (times 1.1 for second-order terms;
+      measured 0.32 % and 0.09 % against bounds of 0.73 % and 0.70 % for I = 2, 3);
+    - each e_i stays inside the curve's documented accuracy, 2 % next to a Re jump
+      (powercurve.py docstring), which is what justifies the 3e-2 bound on the totals.
+    """
     models, case, target_h, prop = setup
     ours = np.asarray(
         _sweep(jnp.asarray(target_h), models.vehicle, prop, N_MAX).total_battery_mass_kg
     )
-    plain, _ = pn.sweep_target(case, target_h, range(1, N_MAX + 1), hover=pn.hover_vector)
-    rel = np.abs(plain / ours - 1.0)
-    assert np.all(rel < 3e-2), rel  # power-curve smoothing error, see the module docstring
-    assert np.all(rel > 1e-6), rel  # and it is a real (fit) difference, not the same code path
+    curve = _curve_numpy(prop)
+    a, b = case.pack_a_kg_per_mAh2, case.pack_b_kg_per_mAh
+    for n_stages in range(1, N_MAX + 1):
+        total, _, rows = pn.run_stages(
+            case, [target_h / n_stages] * n_stages, hover=pn.hover_vector
+        )
+        rel = total / ours[n_stages - 1] - 1.0
+        # rows: (weight, thrust, p_shaft, rpm, capacity, pack) of the plain direct solve
+        err = np.array([p_shaft / curve(thrust)[0] - 1.0 for _, thrust, p_shaft, *_ in rows])
+        eta = np.array([(2.0 * a * c * c + b * c) / m for *_, c, m in rows])
+        assert np.all(np.abs(err) < 2e-2), err  # the curve's documented accuracy
+        assert abs(rel) < 3e-2, rel
+        if n_stages == 1:  # to 1 % of the predicted difference (measured 0.03 %)
+            predicted = eta[0] * err[0]
+            assert abs(rel - predicted) <= 1e-2 * abs(predicted) + 1e-8, (rel, predicted)
+        else:
+            assert abs(rel) <= 1.1 * eta.max() * np.abs(err).max(), (rel, eta, err)

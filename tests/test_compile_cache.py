@@ -57,6 +57,8 @@ def test_results_identical_cold_warm_damaged_and_off(small_config, tmp_path):
     cold, _ = _sweep(small_config, tmp_path / "cold", cache)
     entries = [p for p in cache.rglob("*") if p.is_file()]
     assert entries, "the sweep wrote no cache entry"
+    # the traced program is kept too (io/program_cache.py), so the warm run does not trace
+    assert [p.name.split("-")[0] for p in (cache / "programs").iterdir()] == ["evaluate_sweep"]
     warm, err = _sweep(small_config, tmp_path / "warm", cache)
     assert warm == cold and "notice" not in err
     for p in entries:  # damage every entry: half of it, then garbage
@@ -65,6 +67,9 @@ def test_results_identical_cold_warm_damaged_and_off(small_config, tmp_path):
     damaged, err = _sweep(small_config, tmp_path / "damaged", cache)
     assert damaged == cold
     assert "damaged compilation-cache entry was ignored" in err
+    assert "a stored program could not be used" in err
+    again, err = _sweep(small_config, tmp_path / "again", cache)  # the program was stored anew
+    assert again == cold and "program could not be used" not in err
     off, _ = _sweep(small_config, tmp_path / "off", "off")
     assert off == cold
     nocache, _ = _sweep(small_config, tmp_path / "flag", tmp_path / "unused", "--no-cache")

@@ -399,7 +399,7 @@ def test_starter_config_loads(tmp_path: Path) -> None:
     assert cfg.vehicle.takeoff_mass_kg == 7.0 and cfg.vehicle.battery_fraction == 0.75
     assert cfg.rotor.radius_m == 0.30 and cfg.rotor.solidity == 0.07
     assert cfg.rotor.twist_deg == 25.0 and cfg.rotor.pitch_075_deg == 12.0
-    assert cfg.battery.cells == 6 and cfg.mission.target_endurance_min == 120.0
+    assert cfg.battery.cells == 6 and cfg.mission.target_endurance_min == 70.0
     text = p.read_text()
     for f in FIELDS:  # every key appears, active or commented out
         assert f"{f.key} = " in text, f.dotted
@@ -768,3 +768,21 @@ def test_shipped_configs_round_trip(path: Path) -> None:
         for k in keys:
             cond = BY_SECTION[sec][k].when
             assert cond is None or values.get(cond[0]) in cond[1], f"{sec}.{k}"
+
+
+def test_minimal_starter_is_the_same_case_and_has_the_realistic_losses(tmp_path: Path) -> None:
+    """Issue 18: `init` writes the realistic loss set on and says so; `init --minimal` is the
+    same case in a few lines."""
+    from stagedrone_jax.components.loss_values import REALISTIC
+
+    full = parse_config(tomllib.loads(starter_config_text()))
+    short_text = starter_config_text(minimal=True)
+    assert parse_config(tomllib.loads(short_text)) == full
+    assert len(short_text.splitlines()) < len(starter_config_text().splitlines()) / 5
+    for name, value in REALISTIC.items():
+        assert getattr(full.losses, name) == value, name
+        assert getattr(full.losses, name) != getattr(cfgmod.LossesConfig(), name), name  # on
+    for text in (short_text, starter_config_text()):
+        assert "realistic loss and hardware set ON" in " ".join(text.split())
+    p = write_starter_config(tmp_path / "m.toml", minimal=True)
+    assert p.read_text() == short_text

@@ -133,3 +133,16 @@ def test_rotor_model_options(capsys, tmp_path):
     for flag in ("--stall-delay", "--compressibility"):
         other, _ = _points(capsys, tmp_path, "rotor", cfg, "--rpm", "3000", flag)
         assert other[0]["thrust_N"] > ref[0]["thrust_N"]
+
+
+def test_rotor_explains_every_notice_it_reports(capsys, tmp_path):
+    """Near tip Mach 0.9 (R = 0.3 m: 9500 rpm) the outer stations pass the drag rise: notice
+    256. Every notice bit a point carries is named on stderr, with its text."""
+    from stagedrone_jax.aero.bemt import NOTICE_BITS, RotorStatus
+
+    points, err = _points(capsys, tmp_path, "rotor", _config(tmp_path, "ok"), "--rpm", "9500")
+    seen = points[0].get("notices", 0)
+    assert seen & int(RotorStatus.MACH_ABOVE_DRAG_RISE)
+    for bit in RotorStatus:
+        if int(bit) & int(NOTICE_BITS) and seen & int(bit):
+            assert f"notice {int(bit)} ({bit.name}): " in err, bit.name

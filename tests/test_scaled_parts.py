@@ -70,3 +70,40 @@ def test_scaled_parts_make_the_dry_mass_and_the_motor(tmp_path):
         assert best["takeoff_mass_kg"] == pytest.approx(
             doc["inputs"]["dry_mass_kg"] + best["total_battery_mass_kg"], rel=1e-5
         )
+    # 150 min does not close on this small quad's scaled parts; 60 min does (the same compiled
+    # program: only the target changes)
+    short = run_case(_load(tmp_path, SCALED.replace("150.0", "60.0")))
+    _check_circuit_hover_columns(short, models)
+
+
+def _check_circuit_hover_columns(doc, models):
+    """Issue 18: with a circuit motor the take-off hover of each closed count carries the motor
+    current I = Q Kv_SI + I0 and the throttle (I R + omega / Kv_SI) / V_pack, recomputed here;
+    a count that does not close has no take-off mass and no hover figures."""
+    import math
+
+    m = models.motor
+    kv_si = float(m.kv_rpm_per_V) * math.pi / 30.0
+    volts = float(models.pack.nominal_voltage_V)
+    cols = doc["takeoff_hover"]
+    checked = 0
+    for j, w in enumerate(doc["takeoff_mass_kg"]):
+        if w is None:
+            assert all(cols[c][j] is None for c in cols)
+            continue
+        omega = cols["hover_rpm"][j] * math.pi / 30.0
+        current = cols["hover_shaft_power_per_rotor_W"][j] / omega * kv_si + float(
+            m.no_load_current_A
+        )
+        assert cols["hover_motor_current_A"][j] == pytest.approx(current, rel=1e-4)
+        volt = current * float(m.resistance_ohm) + omega / kv_si
+        assert cols["hover_throttle"][j] == pytest.approx(volt / volts, rel=1e-4)
+        assert cols["hover_motor_power_per_rotor_W"][j] == pytest.approx(volt * current, rel=1e-4)
+        assert cols["hover_motor_W_per_kg"][j] == pytest.approx(4 * volt * current / w, rel=1e-4)
+        checked += 1
+    assert checked >= 1
+    if doc["best"]["stages"] is not None:
+        h = doc["hover_at_takeoff"]
+        k = doc["stage_counts"].index(doc["best"]["stages"])
+        assert h["motor_current_A"] == pytest.approx(cols["hover_motor_current_A"][k], rel=1e-5)
+        assert 0.0 < h["hover_throttle"] < 1.0

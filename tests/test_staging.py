@@ -388,9 +388,8 @@ def test_reason_text_combines_bits():
         "battery budget exceeded; motor limit exceeded; rotor stall (blade loading above limit)"
     )
     assert reason_text(0) == ""
-    bits = [b for b in StageStatus if int(b)]  # the thirteen bits (OK = 0 is none)
-    assert len(bits) == 13
-    assert [int(b) for b in bits] == [2**k for k in range(13)]  # one bit each, none reused
+    bits = [b for b in StageStatus if int(b)]  # every bit (OK = 0 is none); one bit each and
+    # the texts one to one: tests/test_issue18_coverage.py
     every = reason_text(sum(int(b) for b in bits))
     assert every.count("; ") == len(bits) - 1  # every bit has its own text
     assert len(set(REASONS.values())) == len(bits)

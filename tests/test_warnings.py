@@ -126,3 +126,58 @@ def test_rotor_notices_of_the_power_curve_reach_the_warnings(tmp_path):
     [w] = [w for w in doc["warnings"] if "outside its polar's data" in w]
     assert "Reynolds number below the table" in w
     assert doc["feasible"][doc["stage_counts"].index(doc["best"]["stages"])]  # a notice only
+
+
+def _fm(thrust_N, shaft_W, radius_m, rho):
+    # momentum theory: ideal induced power T^1.5 / sqrt(2 rho A) over the shaft power
+    import math
+
+    return thrust_N**1.5 / math.sqrt(2.0 * rho * math.pi * radius_m**2) / shaft_W
+
+
+def test_takeoff_hover_columns_of_a_fixed_takeoff_sweep(tmp_path):
+    """Issue 18: the designer's figures per stage count (CSV) and for the best design (summary),
+    recomputed here from their definitions; a constant-efficiency motor knows no current or
+    throttle (null, not a made-up number)."""
+    import csv
+    import io
+
+    from stagedrone_jax.app.case import TAKEOFF_HOVER_COLUMNS, sweep_csv
+
+    doc = _run(tmp_path, SMALL_CASE_TOML)
+    cols = doc["takeoff_hover"]
+    assert tuple(cols) == TAKEOFF_HOVER_COLUMNS
+    assert all(len(v) == len(doc["stage_counts"]) for v in cols.values())
+    # fixed take-off: every count hovers at the same 7 kg
+    for name, vals in cols.items():
+        assert len(set(vals)) == 1, name
+    h = doc["hover_at_takeoff"]
+    thrust = 7.0 * 9.80665 / 4
+    assert h["thrust_per_rotor_N"] == pytest.approx(thrust, rel=1e-5)
+    shaft = cols["hover_shaft_power_per_rotor_W"][0]
+    assert shaft == pytest.approx(h["shaft_power_per_rotor_W"], rel=1e-5)
+    assert cols["hover_rpm"][0] == pytest.approx(h["rpm"], rel=1e-5)
+    # ISA sea level (the default atmosphere): 1.225 kg/m^3, 340.29 m/s
+    assert cols["hover_figure_of_merit"][0] == pytest.approx(
+        _fm(thrust, shaft, 0.30, 1.225), rel=1e-4
+    )
+    assert cols["hover_tip_mach"][0] == pytest.approx(
+        h["rpm"] * 2 * 3.141592653589793 / 60 * 0.30 / 340.294, rel=1e-4
+    )
+    # constant efficiency 0.877: motor input = shaft / 0.877
+    p_m = cols["hover_motor_power_per_rotor_W"][0]
+    assert p_m == pytest.approx(shaft / 0.877, rel=1e-5)
+    assert cols["hover_motor_W_per_kg"][0] == pytest.approx(4 * p_m / 7.0, rel=1e-5)
+    assert cols["hover_motor_g_per_W"][0] == pytest.approx(7000.0 / (4 * p_m), rel=1e-5)
+    assert set(cols["hover_motor_current_A"]) == {None} == set(cols["hover_throttle"])
+    assert h["motor_current_A"] is None and h["hover_throttle"] is None
+    # the best design's whole-vehicle figures (no losses: battery power = 4 x motor input)
+    assert h["electrical_power_W"] == pytest.approx(4 * p_m, rel=1e-5)
+    assert h["power_per_mass_W_per_kg"] == pytest.approx(h["electrical_power_W"] / 7.0, rel=1e-5)
+    assert h["packs_usable_specific_energy_Wh_kg"] == h["packs_specific_energy_Wh_kg"]
+    line = [ln for ln in summary_table(doc).splitlines() if ln.startswith("hover at")][0]
+    assert "W/kg" in line and "g/W" in line and "motor" not in line.split("electrical")[1]
+    rows = list(csv.DictReader(io.StringIO(sweep_csv(doc))))
+    assert len(rows) == len(doc["stage_counts"])
+    assert float(rows[3]["hover_motor_W_per_kg"]) == cols["hover_motor_W_per_kg"][3]
+    assert rows[3]["hover_throttle"] == ""

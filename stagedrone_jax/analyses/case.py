@@ -7,17 +7,20 @@ the per-stage details for the best I and the plotted stage counts — all in one
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from stagedrone_jax.components.motor import electrical_power_W
 from stagedrone_jax.numerics.checks import concrete, finite_nonnegative, require
 from stagedrone_jax.numerics.units import G0
 from stagedrone_jax.system.closure import closure_stages, sweep_closure
 from stagedrone_jax.system.models import Models, make_propulsion
 from stagedrone_jax.system.staging import (
+    StageDetail,
     best_index,
     check_mode,
     check_pack,
@@ -110,6 +113,7 @@ def _evaluate_sweep(
     w_hover = takeoff[jnp.maximum(best, 0)] if closure else veh.takeoff_mass_kg
     hover_thrust = w_hover * G0 / veh.n_rotors
     p_shaft, rpm, _ = prop.curve(hover_thrust)
+    takeoff_hover = _takeoff_hover(prop, takeoff * (G0 / veh.n_rotors))
     return dict(
         stage_counts=sweep.stage_counts,
         total_battery_mass_kg=sweep.total_battery_mass_kg,
@@ -126,11 +130,55 @@ def _evaluate_sweep(
         hover_rpm=rpm,
         hover_ct_over_sigma=prop.curve.ct_over_sigma(hover_thrust, rpm),
         curve_notices=prop.curve.notices,
+        takeoff_hover=takeoff_hover,
     )
 
 
+def _takeoff_hover(prop, thrust_N):
+    """Per stage count, the hover at take-off: rotor shaft power [W], rpm and the motor's
+    electrical input [W] per rotor (ESC output: before the ESC, the pack's resistance and the
+    hotel load), and, for a motor model that knows its circuit, the motor current [A] and the
+    terminal voltage it needs [V] (NaN otherwise: the JSON writes null)."""
+    shaft, rpm, _ = prop.curve(thrust_N)
+    volts = prop.pack.nominal_voltage_V
+    p_motor, _ = electrical_power_W(prop.motor, shaft, thrust_N, rpm, volts)
+    circuit = getattr(prop.motor, "operating_point", None)  # only a circuit model has one
+    if circuit is None:
+        current = voltage = jnp.full(jnp.shape(thrust_N), jnp.nan)
+    else:
+        current, voltage, _ = circuit(shaft, rpm)
+    return dict(
+        shaft_power_W=shaft,
+        rpm=rpm,
+        motor_power_W=p_motor,
+        motor_current_A=current,
+        motor_voltage_V=voltage,
+    )
+
+
+def _sweep_plain(models, target_h, plot_counts, *, mode, max_stages, sizing):
+    """:func:`_evaluate_sweep` with its details as the tuple of their fields (an output of dicts
+    and tuples of arrays, which a stored program rebuilds without the module classes; in the
+    order the module's own leaves come, so the compiled program is the same)."""
+    out = dict(
+        _evaluate_sweep(
+            models, target_h, plot_counts, mode=mode, max_stages=max_stages, sizing=sizing
+        )
+    )
+    d = out["details"]
+    out["details"] = tuple(getattr(d, f.name) for f in dataclasses.fields(d))
+    return out
+
+
 def evaluate_sweep(
-    models: Models, target_h, plot_counts, *, mode: str, max_stages: int, sizing="fixed_takeoff"
+    models: Models,
+    target_h,
+    plot_counts,
+    *,
+    mode: str,
+    max_stages: int,
+    sizing="fixed_takeoff",
+    runner=None,
 ):
     """Every stage count in one pass. Returns a dict of arrays (see :func:`run_case`).
 
@@ -141,11 +189,20 @@ def evaluate_sweep(
     budget flown as ballast) or "closure" (target mode only: the take-off mass of each stage
     count solved from the dry mass up, the model's take-off mass the maximum;
     :mod:`stagedrone_jax.system.closure`). :func:`lower_evaluate_sweep` lowers the same program
-    ahead of time."""
+    ahead of time.
+
+    ``runner``: how the compiled program is called, ``runner(name, fn, args, static)`` returning
+    ``fn(*args, **static)`` (e.g. :func:`stagedrone_jax.io.program_cache.call`, which keeps the
+    traced program on disk); default: a direct call."""
     _check_sweep_inputs(models, target_h, plot_counts, mode, max_stages, sizing)
-    return _evaluate_sweep(
-        models, target_h, plot_counts, mode=mode, max_stages=max_stages, sizing=sizing
-    )
+    if runner is None:
+        return _evaluate_sweep(
+            models, target_h, plot_counts, mode=mode, max_stages=max_stages, sizing=sizing
+        )
+    static = dict(mode=mode, max_stages=max_stages, sizing=sizing)
+    out = dict(runner("evaluate_sweep", _sweep_plain, (models, target_h, plot_counts), static))
+    out["details"] = StageDetail(*out["details"])
+    return out
 
 
 def lower_evaluate_sweep(

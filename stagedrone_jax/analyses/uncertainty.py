@@ -182,8 +182,12 @@ def monte_carlo(
     counts: Sequence[int] | None = None,
     target_min: float | None = None,
     batch_size: int = 16,
+    runner=None,
 ) -> dict:
     """Run and summarise a Monte Carlo (see the module docstring); JSON-ready dict.
+
+    ``runner``: how the compiled program is called, as for
+    :func:`stagedrone_jax.analyses.case.evaluate_sweep` (default: directly).
 
     ``counts`` defaults to every I = 1..max_stages; ``target_min`` to ``target_h`` in minutes in
     target mode. ValueError for a ``mode`` other than "target" / "max_endurance", a ``target_h``
@@ -205,15 +209,12 @@ def monte_carlo(
         spreads,
         float(models.pack.residual_std_kg),
     )
-    values, status = monte_carlo_arrays(
-        models,
-        samples,
-        jnp.asarray(target_h, float),
-        jnp.asarray(counts),
-        mode=mode,
-        max_stages=max_stages,
-        batch_size=min(batch_size, n_samples),
-    )
+    args = (models, samples, jnp.asarray(target_h, float), jnp.asarray(counts))
+    static = dict(mode=mode, max_stages=max_stages, batch_size=min(batch_size, n_samples))
+    if runner is None:
+        values, status = monte_carlo_arrays(*args, **static)
+    else:
+        values, status = runner("monte_carlo_arrays", monte_carlo_arrays, args, static)
     if mode == "target" and target_min is None:
         target_min = float(target_h) * 60.0
     out = summarize_monte_carlo(values, status, counts, mode, target_min)

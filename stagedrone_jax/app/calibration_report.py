@@ -21,6 +21,7 @@ from stagedrone_jax.analyses.calibration import (
     synthetic_power,
     with_values,
 )
+from stagedrone_jax.app.case import MOTOR_EFFICIENCY_PEAK
 from stagedrone_jax.components.motor import PowerTable
 from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import Config, load_config
@@ -217,6 +218,18 @@ def calibration_markdown(doc: dict) -> str:
             + "."
             if c["inside_table"]
             else " (outside the table's thrust range: no measured comparison)."
+        ),
+        "",
+        (
+            f"The config's {c['config_efficiency']:g} is inside the physical range (<= "
+            f"{MOTOR_EFFICIENCY_PEAK:g}, the best peak efficiency of the 21 KDE drone motors of "
+            "data/catalogues/kde_cwru); the single-battery endurance it gives equals the paper's "
+            "by construction."
+            if c["config_efficiency"] <= MOTOR_EFFICIENCY_PEAK
+            else f"**Calibrated value outside its physical range:** the config's "
+            f"{c['config_efficiency']:g} > {MOTOR_EFFICIENCY_PEAK:g}, the best peak efficiency "
+            "of the 21 KDE drone motors of data/catalogues/kde_cwru: no motor reaches it; the "
+            "single-battery endurance it gives equals the paper's by construction."
         ),
     ]
     eta_fits = [f for f in doc["fits"] if "efficiency" in f["parameters"] and f["converged"]]

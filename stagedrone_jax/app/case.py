@@ -14,6 +14,7 @@ from stagedrone_jax.aero.bemt import RotorStatus
 from stagedrone_jax.analyses.case import evaluate_allocation, evaluate_sweep, to_numpy
 from stagedrone_jax.analyses.uncertainty import monte_carlo
 from stagedrone_jax.app.plots import plot_case
+from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models_and_parts, build_spreads
 from stagedrone_jax.io.config import Config, ConfigError, LossesConfig
 from stagedrone_jax.io.serialize import dumps_json
@@ -134,6 +135,7 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
             mode=mission.mode,
             max_stages=mission.max_stages,
             sizing=mission.sizing if mission.mode == "target" else "fixed_takeoff",
+            runner=program_cache.call,
         )
     )
     status = r["status"].astype(int)
@@ -218,6 +220,8 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
                 _num(budget_kg - cfg.losses.rack_mass_kg - t) if f else None
                 for t, f in zip(total, feasible, strict=True)
             ]
+    w_counts = base.get("takeoff_mass_kg") or [_num(w) for w in r["takeoff_mass_kg"]]
+    base["takeoff_hover"] = _takeoff_hover_columns(cfg, models, r, w_counts)
     if _has_losses(cfg):
         base["losses"] = {k: v for k, v in vars(cfg.losses).items() if v is not None}
     if n_mc and n_mc > 0:
@@ -275,24 +279,90 @@ def _hover_summary(cfg, models, r, bi: int) -> dict:
         if shaft > 0
         else None,
     }
+    th = r["takeoff_hover"]
+    k = max(bi, 0)
+    volts = float(models.pack.nominal_voltage_V)
+    out.update(
+        motor_power_per_rotor_W=_num(th["motor_power_W"][k]),
+        motor_current_A=_num(th["motor_current_A"][k]),
+        hover_throttle=_num(th["motor_voltage_V"][k] / volts),
+    )
     if bi >= 0:
         d = r["details"]
         p_elec = float(d.electrical_power_W[0][0])  # the best design's first stage: take-off
-        volts = float(models.pack.nominal_voltage_V)
         n = int(r["stage_counts"][bi])
         cap = np.asarray(d.capacity_mAh[0][:n])
         packs = np.asarray(d.pack_mass_kg[0][:n])
         energy = float(cap.sum()) * volts / 1000.0
+        usable = energy * float(cfg.losses.usable_fraction)
         out.update(
             electrical_power_W=_num(p_elec),
+            power_per_mass_W_per_kg=_num(p_elec / w),
             power_loading_g_per_W=_num(w * 1000.0 / p_elec) if p_elec > 0 else None,
             battery_current_A=_num(p_elec / volts),
             packs_energy_Wh=_num(energy),
             packs_specific_energy_Wh_kg=_num(energy / float(packs.sum()))
             if packs.sum() > 0
             else None,
+            packs_usable_specific_energy_Wh_kg=_num(usable / float(packs.sum()))
+            if packs.sum() > 0
+            else None,
         )
     return out
+
+
+#: per stage count, the hover at take-off (sweep.csv columns; the rotor and motor alone: per
+#: rotor, at the motor's input, before the ESC, the pack's resistance and the hotel load)
+TAKEOFF_HOVER_COLUMNS = (
+    "hover_rpm",
+    "hover_tip_mach",
+    "hover_figure_of_merit",
+    "hover_shaft_power_per_rotor_W",
+    "hover_motor_power_per_rotor_W",
+    "hover_motor_W_per_kg",
+    "hover_motor_g_per_W",
+    "hover_motor_current_A",
+    "hover_throttle",
+)
+
+
+def _takeoff_hover_columns(cfg, models, r, takeoff_kg) -> dict[str, list]:
+    """The :data:`TAKEOFF_HOVER_COLUMNS` per stage count (null where the count has no take-off
+    mass, or the motor model does not know its current and voltage): figure of merit T^1.5 /
+    sqrt(2 rho A) / P_shaft (momentum theory); W/kg and g/W of the whole vehicle's motor input
+    power; throttle = the motor terminal voltage over the nominal pack voltage (an ideal ESC's
+    duty cycle)."""
+    th = r["takeoff_hover"]
+    n_rot = cfg.vehicle.n_rotors
+    radius = float(models.rotor.radius_m)
+    area = math.pi * radius**2
+    rho = float(models.atmosphere.density_kg_m3)
+    a_sound = float(models.atmosphere.speed_of_sound_m_s)
+    volts = float(models.pack.nominal_voltage_V)
+    cols: dict[str, list] = {c: [] for c in TAKEOFF_HOVER_COLUMNS}
+    for j, w in enumerate(takeoff_kg):
+        shaft = float(th["shaft_power_W"][j])
+        rpm = float(th["rpm"][j])
+        p_m = float(th["motor_power_W"][j])
+        ok = w is not None and shaft > 0 and p_m > 0
+        thrust = w * G0 / n_rot if ok else 0.0
+        vals = {
+            "hover_rpm": rpm,
+            "hover_tip_mach": rpm * math.pi / 30.0 * radius / a_sound,
+            "hover_figure_of_merit": thrust**1.5 / math.sqrt(2.0 * rho * area) / shaft
+            if ok
+            else None,
+            "hover_shaft_power_per_rotor_W": shaft,
+            "hover_motor_power_per_rotor_W": p_m,
+            "hover_motor_W_per_kg": n_rot * p_m / w if ok else None,
+            "hover_motor_g_per_W": w * 1000.0 / (n_rot * p_m) if ok else None,
+            "hover_motor_current_A": float(th["motor_current_A"][j]),
+            "hover_throttle": float(th["motor_voltage_V"][j]) / volts,
+        }
+        for c in TAKEOFF_HOVER_COLUMNS:
+            v = vals[c] if ok else None
+            cols[c].append(None if v is None else _num(v))
+    return cols
 
 
 def _design_warnings(cfg, models, r, bi: int, n_best: int) -> list[str]:
@@ -418,6 +488,7 @@ def _monte_carlo_block(cfg, models, target_h, n_samples, seed):
             seed=cfg.uncertainty.seed if seed is None else int(seed),
             spreads=build_spreads(cfg),
             target_min=target_min,
+            runner=program_cache.call,
         )
     except ValueError as exc:
         raise ConfigError(
@@ -451,22 +522,27 @@ def sweep_csv(doc) -> str:
         mc_index = {c: j for j, c in enumerate(mc["stage_counts"])}
     extra = [k for k in ("takeoff_mass_kg", "ballast_kg") if k in doc]
     head[3:3] = extra
+    hover = doc.get("takeoff_hover") or {}
+    head += list(hover)
     w.writerow(head)
-    for row in zip(
-        doc["stage_counts"],
-        doc["total_battery_mass_kg"],
-        doc["endurance_min"],
-        *(doc[k] for k in extra),
-        doc["feasible"],
-        doc["infeasible_reason"],
-        strict=True,
+    for j, row in enumerate(
+        zip(
+            doc["stage_counts"],
+            doc["total_battery_mass_kg"],
+            doc["endurance_min"],
+            *(doc[k] for k in extra),
+            doc["feasible"],
+            doc["infeasible_reason"],
+            strict=True,
+        )
     ):
         row = list(row)
         if mc:
-            j = mc_index.get(row[0])
+            m = mc_index.get(row[0])
             for c in mc_cols:
                 vals = mc.get(c)
-                row.append(None if j is None or vals is None else vals[j])
+                row.append(None if m is None or vals is None else vals[m])
+        row += [vals[j] for vals in hover.values()]
         w.writerow(["" if v is None else v for v in row])
     return buf.getvalue()
 
@@ -511,7 +587,7 @@ def summary_table(doc, max_rows: int = 12) -> str:
     if doc["best"]["stages"] is None:
         lines.append(f"{sb_text}; no feasible stage count")
     elif doc["improvement_pct"] is not None:
-        lines.append(f"{sb_text}; improvement {doc['improvement_pct']} %")
+        lines.append(f"{sb_text}; improvement {doc['improvement_pct']:.1f} %")
     else:
         lines.append(sb_text)
     split = doc["inputs"].get("dry_mass_split_kg") or {}
@@ -524,12 +600,19 @@ def summary_table(doc, max_rows: int = 12) -> str:
         lines.append(
             f"hover at take-off ({h['takeoff_mass_kg']:.3f} kg): {h['thrust_per_rotor_N']:.2f} N "
             f"per rotor, {h['rpm']:.0f} rpm, tip Mach {h['tip_mach']:.2f}, FM "
-            f"{h['figure_of_merit']:.2f}, {h['electrical_power_W']:.0f} W electrical, "
-            f"{h['power_loading_g_per_W']:.1f} g/W, {h['battery_current_A']:.1f} A"
+            f"{h['figure_of_merit']:.2f}, {h['electrical_power_W']:.0f} W electrical "
+            f"({h['power_per_mass_W_per_kg']:.1f} W/kg, {h['power_loading_g_per_W']:.1f} g/W), "
+            f"battery {h['battery_current_A']:.1f} A"
+            + (
+                ""
+                if h.get("motor_current_A") is None
+                else f", motor {h['motor_current_A']:.1f} A at throttle {h['hover_throttle']:.2f}"
+            )
             + (
                 ""
                 if h.get("packs_specific_energy_Wh_kg") is None
-                else f"; packs {h['packs_specific_energy_Wh_kg']:.0f} Wh/kg"
+                else f"; packs {h['packs_specific_energy_Wh_kg']:.0f} Wh/kg "
+                f"({h['packs_usable_specific_energy_Wh_kg']:.0f} usable)"
             )
         )
     lines += [f"warning: {w}" for w in doc.get("warnings", [])]

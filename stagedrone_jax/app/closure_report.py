@@ -10,6 +10,7 @@ import numpy as np
 
 from stagedrone_jax._resources import CONFIGS_DIR, PAPER_CASES
 from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy
+from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import load_config
 from stagedrone_jax.io.motor_tables import current_fit_power_table
@@ -40,6 +41,7 @@ def _best(models, target_h, max_stages, sizing, plot_counts=(1,)):
             mode="target",
             max_stages=max_stages,
             sizing=sizing,
+            runner=program_cache.call,
         )
     )
     bi = int(r["best_index"])

@@ -12,6 +12,7 @@ import numpy as np
 from stagedrone_jax._resources import CONFIGS_DIR, PAPER_CASES
 from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy
 from stagedrone_jax.components.losses import REALISTIC, REALISTIC_SOURCES, Losses
+from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import load_config
 
@@ -22,7 +23,14 @@ def _case_summary(models, cfg, max_stages):
     m = cfg.mission
     target_h = (m.target_endurance_min or 0.0) / 60.0
     r = to_numpy(
-        evaluate_sweep(models, target_h, np.asarray([1]), mode=m.mode, max_stages=max_stages)
+        evaluate_sweep(
+            models,
+            target_h,
+            np.asarray([1]),
+            mode=m.mode,
+            max_stages=max_stages,
+            runner=program_cache.call,
+        )
     )
     bi = int(r["best_index"])
     e1 = float(r["single_endurance_h"]) * 60.0
@@ -39,7 +47,12 @@ def _case_summary(models, cfg, max_stages):
     if m.mode == "target":  # also: the longest endurance the budget buys, and at which I
         r = to_numpy(
             evaluate_sweep(
-                models, 0.0, np.asarray([1]), mode="max_endurance", max_stages=max_stages
+                models,
+                0.0,
+                np.asarray([1]),
+                mode="max_endurance",
+                max_stages=max_stages,
+                runner=program_cache.call,
             )
         )
         bi = int(r["best_index"])

@@ -11,6 +11,12 @@ rewritten after each step, holds every output's size and SHA-256 and the hash of
 settings that made it, so a ``sweep.json`` copied in from elsewhere, edited or half-written is
 run again (with a line saying so), never reported.
 
+The cases of :data:`REALISTIC_RERUNS` (the M300, whose calibrated motor efficiency is outside
+its physical range) are also run on realistic inputs
+(:func:`~stagedrone_jax.app.calibration_check.realistic_config`) right after the case, which
+re-executes its compiled sweep (same shapes); the result, ``<case>/realistic_rerun.json``, is one
+of the case's outputs (manifest, resume) and is reported beside the calibrated run.
+
 Extra report sections (co-design, losses, uncertainty, ...) plug in through
 :data:`EXTRA_SECTIONS`: callables ``fn(docs, out_dir) -> str`` (Markdown) that receive the
 per-case documents (``docs[case_name]`` is the ``sweep.json`` dict) and the output folder. Each
@@ -28,11 +34,26 @@ import pathlib
 import sys
 from collections.abc import Callable, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from stagedrone_jax._resources import CONFIGS_DIR
+from stagedrone_jax.app.calibration_check import (
+    M300_MAX_FLIGHT_TIME_MIN,
+    REALISTIC_MOTOR_EFFICIENCY,
+    TB60_SOURCE,
+    PACK_FIXED_MASS_kg,
+    REALISTIC_CELL_SPECIFIC_ENERGY_Wh_kg,
+    TB60_ENERGY_Wh,
+    TB60_MASS_kg,
+    efficiency_flag,
+    efficiency_range_text,
+    realistic_config,
+    single_pack_energy_Wh,
+)
 from stagedrone_jax.app.case import run_case, write_sweep_outputs
 from stagedrone_jax.io.config import load_config
+from stagedrone_jax.io.motor_tables import MN7005_POWER_TABLE
 from stagedrone_jax.io.serialize import dumps_json
 from stagedrone_jax.io.writer import (
     atomic_write_text,
@@ -43,6 +64,7 @@ from stagedrone_jax.io.writer import (
     verify_output,
     write_manifest,
 )
+from stagedrone_jax.numerics.units import G0
 
 CONFIG_DIR = CONFIGS_DIR
 CASES = [
@@ -55,6 +77,11 @@ CASES = [
 ]
 CHECKPOINT = "checkpoint.json"
 REPORT = "REPRODUCTION.md"
+REALISTIC_RERUNS = ("m300_payload", "m300_no_payload")
+"""Cases rerun on realistic inputs beside the calibrated run
+(:func:`~stagedrone_jax.app.calibration_check.realistic_config`): same array shapes, so the rerun
+re-executes the case's compiled sweep. Its document is ``<case>/realistic_rerun.json``."""
+RERUN_FILE = "realistic_rerun.json"
 CHECKPOINT_FORMAT = "stagedrone-reproduce-checkpoint/1"
 
 Section = Callable[[dict, pathlib.Path], str]
@@ -136,18 +163,22 @@ class ReproduceError(ValueError):
     """A problem with the output folder or its checkpoint (printed without traceback, exit 2)."""
 
 
-def _row(what, paper, ours, goal=""):
-    def fmt(v):
-        if v is None:
-            return "-"
-        if isinstance(v, float):
-            return f"{v:.4g}"
-        return str(v)
+def _fmt(v):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
 
-    gap = ""
+
+def _gap(paper, ours) -> str:
     if isinstance(paper, (int, float)) and isinstance(ours, (int, float)) and paper:
-        gap = f"{(ours - paper) / abs(paper) * 100:+.1f} %"
-    return f"| {what} | {fmt(paper)} | {fmt(ours)} | {gap} | {goal} |"
+        return f"{(ours - paper) / abs(paper) * 100:+.1f} %"
+    return ""
+
+
+def _row(what, paper, ours, goal=""):
+    return f"| {what} | {_fmt(paper)} | {_fmt(ours)} | {_gap(paper, ours)} | {goal} |"
 
 
 def _at(values, i):
@@ -157,13 +188,61 @@ def _at(values, i):
 
 TABLE_HEAD = ["| quantity | paper | ours | gap | goal |", "|---|---|---|---|---|"]
 
+BY_CONSTRUCTION = "**= paper by construction**"
+"""The goal-column label of a row whose "ours" equals the paper because a calibrated or derived
+input was chosen to make it so (a calibration target, not a prediction)."""
+P_SINGLE_M300 = 28.8  # the paper's single-battery endurance of the M300 with payload [min]
+
+
+def _config(name: str):
+    """The shipped config of case ``name`` (what the report says about its calibration)."""
+    return load_config(CONFIG_DIR / f"{name}.toml")
+
+
+def _mn7005_measured_W(thrust_N: float) -> float | None:
+    """Electrical power [W] of the measured MN7005 KV230 + P24x7.2 table at ``thrust_N`` per
+    motor, interpolated log-log between its neighbouring points (numpy: a report figure, no JAX
+    dispatch); None outside the table."""
+    data = np.loadtxt(MN7005_POWER_TABLE, delimiter=",", skiprows=1, ndmin=2)
+    t_N, p_W = data[:, 0] * G0 / 1000.0, data[:, 1]
+    if not t_N[0] <= thrust_N <= t_N[-1]:
+        return None
+    return float(np.exp(np.interp(np.log(thrust_N), np.log(t_N), np.log(p_W))))
+
+
+def _mn7005_lines(doc) -> list[str]:
+    """What the 7 kg calibration implies per motor against the measured MN7005 table (the
+    paper's motor) at the case's hover thrust; nothing when the document lacks the hover figures
+    or the thrust is outside the table."""
+    hover = doc.get("hover_at_takeoff") or {}
+    p_model = hover.get("motor_power_per_rotor_W")
+    thrust = hover.get("thrust_per_rotor_N")
+    single = (doc.get("single_battery") or {}).get("endurance_min")
+    if p_model is None or thrust is None or single is None:
+        return []
+    p_meas = _mn7005_measured_W(thrust)
+    if p_meas is None:
+        return []
+    return [
+        f"At the 7 kg hover ({thrust:.2f} N per rotor) the calibrated model draws "
+        f"{p_model:.1f} W per motor; the measured T-Motor MN7005 KV230 + P24x7.2 table (the "
+        "paper's motor, stagedrone_jax/data/motors; log-log between its points) gives "
+        f"{p_meas:.1f} W "
+        f"({(p_model / p_meas - 1) * 100:+.1f} %). At the measured power one pack would fly "
+        f"{single:.1f} x {p_model:.1f} / {p_meas:.1f} = {single * p_model / p_meas:.1f} min: the "
+        "calibration absorbs that gap too (the assumed blade of our rotor, the W6 pack fit; "
+        "the table's propeller is a P24x7.2, not the paper's rotor). The calibration section "
+        "(`--full`) fits the table.",
+        "",
+    ]
+
 
 # --------------------------------------------------------------------------------------------
 # Report sections, one per paper case (each needs the cases it names)
 # --------------------------------------------------------------------------------------------
 
 
-def _section_7kg(docs) -> list[str]:
+def _section_7kg(docs, reruns=None) -> list[str]:
     d = docs["paper_7kg"]
     counts = d["stage_counts"]
     mass = d["total_battery_mass_kg"]
@@ -180,11 +259,17 @@ def _section_7kg(docs) -> list[str]:
             "single-battery endurance [min]",
             66.0,
             d["single_battery"]["endurance_min"],
-            "within 10 % (calibrated: motor efficiency)",
+            f"{BY_CONSTRUCTION} (motor efficiency calibrated to the paper's 66 min)",
         ),
         _row("optimum stage count", 13, best_stages, "within 3 stages"),
         _row("total battery mass at optimum [kg]", 5.11, best_mass, "within 3 %"),
-        _row("improvement vs single battery [%]", 127.3, d["improvement_pct"], ""),
+        _row(
+            "improvement vs single battery [%]",
+            127.3,
+            d["improvement_pct"],
+            f"{BY_CONSTRUCTION}: the paper's 150 min target over our single battery, calibrated "
+            "to 66 min",
+        ),
         _row(
             "mean pack mass at optimum [kg]",
             0.39,
@@ -195,6 +280,9 @@ def _section_7kg(docs) -> list[str]:
         _row("total mass at I = 500 [kg]", None, _at(mass, 499), "paper: fails"),
         _row("largest feasible I", 100, largest_feasible, ""),
         "",
+        efficiency_range_text(_config("paper_7kg")),
+        "",
+        *_mn7005_lines(d),
     ]
     if len(counts) >= 500:
         md += [
@@ -228,7 +316,7 @@ def _near_best(doc, rel: float) -> str:
 
 
 def _section_heavy(name, paper_mass, paper_stages, gain):
-    def section(docs) -> list[str]:
+    def section(docs, reruns=None) -> list[str]:
         d = docs[name]
         return [
             f"## {name.split('_')[1]} quadrotor (sec. 3.2)",
@@ -244,7 +332,7 @@ def _section_heavy(name, paper_mass, paper_stages, gain):
                 d["best"]["total_battery_mass_kg"],
                 "reported",
             ),
-            _row("improvement [%]", gain, d["improvement_pct"], "by construction of E_target"),
+            _row("improvement [%]", gain, d["improvement_pct"], f"{BY_CONSTRUCTION} of E_target"),
             _row(
                 "single-battery endurance [min]",
                 None,
@@ -266,12 +354,14 @@ def _section_heavy(name, paper_mass, paper_stages, gain):
             "7 kg motor calibration (efficiency 0.877), while a real motor is less efficient",
             "near the top of its thrust range, where these heavier vehicles hover.",
             "",
+            efficiency_range_text(_config(name)),
+            "",
         ]
 
     return section
 
 
-def _section_m300(docs) -> list[str]:
+def _section_m300(docs, reruns=None) -> list[str]:
     dp, dn = docs["m300_payload"], docs["m300_no_payload"]
     md = [
         "## DJI M300 RTK (sec. 3.3), 2.7 kg of batteries, max-endurance mode",
@@ -281,7 +371,7 @@ def _section_m300(docs) -> list[str]:
             "payload: single-battery endurance [min]",
             28.8,
             dp["single_battery"]["endurance_min"],
-            "calibrated: motor efficiency",
+            f"{BY_CONSTRUCTION} (motor efficiency calibrated to it)",
         ),
         _row("payload: best stage count", 2, dp["best"]["stages"], ""),
         _row("payload: best endurance [min]", 32.4, dp["best"]["endurance_min"], ""),
@@ -324,10 +414,135 @@ def _section_m300(docs) -> list[str]:
         + ".",
         "",
     ]
+    cfg = _config("m300_payload")
+    e_paper = single_pack_energy_Wh(cfg, dp["inputs"]["battery_budget_kg"])
+    flag = efficiency_flag(cfg)
+    budget = dp["inputs"]["battery_budget_kg"]
+    eta = float(cfg.motor.efficiency)
+    single_cal = dp["single_battery"]["endurance_min"] or 0.0
+    if flag is not None:
+        md += [
+            flag + f" Here it closes the gap between our model at a physical efficiency "
+            f"({REALISTIC_MOTOR_EFFICIENCY:g}: {single_cal * REALISTIC_MOTOR_EFFICIENCY / eta:.1f}"
+            f" min) and the paper's {P_SINGLE_M300:g} min on the paper's W6 pack fit, whose "
+            f"packs are weak: one {budget:g} kg pack stores {e_paper:.0f} Wh under W6, where two "
+            f"DJI TB60 packs of the same {2 * TB60_MASS_kg:g} kg store {2 * TB60_ENERGY_Wh:.0f} "
+            f"Wh ({TB60_SOURCE}). The rerun below puts both inputs at physical values.",
+            "",
+        ]
+    else:
+        md += [efficiency_range_text(cfg), ""]
+    md += _m300_realistic(docs, reruns or {}, e_paper)
     return md
 
 
-def _section_jain(docs) -> list[str]:
+def _row3(what, paper, calibrated, realistic, note=""):
+    """A row of the realistic-rerun table: paper, calibrated run, rerun, rerun vs paper."""
+    cells = f"{_fmt(paper)} | {_fmt(calibrated)} | {_fmt(realistic)} | {_gap(paper, realistic)}"
+    return f"| {what} | {cells} | {note} |"
+
+
+def _m300_realistic(docs, reruns, e_paper_Wh) -> list[str]:
+    """The M300 cases rerun on realistic inputs, beside the calibrated runs, and what the
+    calibration absorbed (numbers from the documents; nothing when no rerun is there)."""
+    runs = [(n, docs[n], reruns[n]) for n in REALISTIC_RERUNS if n in reruns and n in docs]
+    if not runs:
+        return []
+    budget = docs[runs[0][0]]["inputs"]["battery_budget_kg"]
+    cfg = _config(runs[0][0])
+    eta_cal = float(cfg.motor.efficiency)
+    e_real = single_pack_energy_Wh(realistic_config(cfg), budget)
+    paper = {
+        "m300_payload": ("payload", 28.8, 2, 32.4, 12.5),
+        "m300_no_payload": ("no payload", 48.0, 3, 56.0, 16.7),
+    }
+    md = [
+        "### The M300 cases rerun on realistic inputs",
+        "",
+        "Same vehicle, rotor, masses and sweep; two inputs changed (`stagedrone_jax.app."
+        "calibration_check.realistic_config`; the rerun's full output is "
+        f"`<case>/{RERUN_FILE}`):",
+        "",
+        f"- motor+ESC efficiency {REALISTIC_MOTOR_EFFICIENCY:g} instead of {eta_cal:g}: the 21 KDE "
+        "drone motors peak at 0.82-0.91 (median 0.88), times the realistic 0.95 ESC that is "
+        "0.84-0.86 at the motors' peaks, and a hover point sits at or below the peak;",
+        "- packs of the DJI TB60's specific energy instead of the W6 fit: pack mass = "
+        f"{PACK_FIXED_MASS_kg:g} kg (the W6 fit's per-pack intercept, kept so a stage costs the "
+        "same fixed mass as in the paper) + energy / "
+        f"{REALISTIC_CELL_SPECIFIC_ENERGY_Wh_kg:.1f} Wh/kg, so that a pack of the TB60's "
+        f"{TB60_MASS_kg:g} kg stores its {TB60_ENERGY_Wh:g} Wh. One {budget:g} kg pack: "
+        f"{e_real:.0f} Wh (W6: {e_paper_Wh:.0f} Wh; two TB60: {2 * TB60_ENERGY_Wh:.0f} Wh).",
+        "",
+        "| quantity | paper | calibrated (ours) | realistic inputs | realistic vs paper | note |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, d, r in runs:
+        label, p_single, p_stages, p_best, p_gain = paper[name]
+        md += [
+            _row3(
+                f"{label}: single-battery endurance [min]",
+                p_single,
+                d["single_battery"]["endurance_min"],
+                r["single_battery"]["endurance_min"],
+                "calibrated: " + BY_CONSTRUCTION if name == "m300_payload" else "",
+            ),
+            _row3(f"{label}: best stage count", p_stages, d["best"]["stages"], r["best"]["stages"]),
+            _row3(
+                f"{label}: best endurance [min]",
+                p_best,
+                d["best"]["endurance_min"],
+                r["best"]["endurance_min"],
+            ),
+            _row3(f"{label}: improvement [%]", p_gain, d["improvement_pct"], r["improvement_pct"]),
+            _row3(
+                f"{label}: hover electrical power at take-off [W]",
+                None,
+                (d.get("hover_at_takeoff") or {}).get("electrical_power_W"),
+                (r.get("hover_at_takeoff") or {}).get("electrical_power_W"),
+            ),
+        ]
+    md.append("")
+    name, d, r = runs[0]
+    cal, real = d["single_battery"]["endurance_min"], r["single_battery"]["endurance_min"]
+    if cal and real:
+        f_energy = e_real / e_paper_Wh
+        f_eta = REALISTIC_MOTOR_EFFICIENCY / eta_cal
+        p_single = paper[name][1]
+        md += [
+            f"What the calibration absorbed ({paper[name][0]}). At one hover power, endurance is "
+            "energy x efficiency / shaft power, so the rerun's single battery is the calibrated "
+            f"one x {f_energy:.3f} (pack energy {e_real:.0f} / {e_paper_Wh:.0f} Wh) x "
+            f"{f_eta:.3f} (efficiency {REALISTIC_MOTOR_EFFICIENCY:g} / {eta_cal:g}) = "
+            f"{cal * f_energy * f_eta:.1f} min; the rerun gives {real:.1f} min. With the physical "
+            f"efficiency alone (still the W6 packs) one pack would fly {cal * f_eta:.1f} min, "
+            f"{(cal * f_eta / p_single - 1) * 100:+.0f} % against the paper's {p_single:g} min: "
+            f"that shortfall is what the calibrated {eta_cal:g} makes up (our rotor and a "
+            "constant efficiency against the paper's unpublished motor tables). The larger "
+            f"error is the W6 fit itself: its packs store {(1 - 1 / f_energy) * 100:.0f} % less "
+            "energy than TB60-class packs of the same mass, and with those our model flies "
+            f"{(real / p_single - 1) * 100:+.0f} % against the paper's figure.",
+            "",
+        ]
+    if "m300_no_payload" in reruns:
+        rn = reruns["m300_no_payload"]["single_battery"]["endurance_min"]
+        if rn:
+            md += [
+                f"Without payload the realistic single battery flies {rn:.1f} min against DJI's "
+                f"published {M300_MAX_FLIGHT_TIME_MIN:g} min maximum flight time of the M300 RTK "
+                f"with two TB60 ({(rn / M300_MAX_FLIGHT_TIME_MIN - 1) * 100:+.0f} %; like the "
+                "paper, the rerun flies every pack to empty, with no reserve and no ESC, "
+                "avionics or voltage-drop losses beyond the 0.85); the paper's own 48 min, on "
+                f"its W6 packs, is {(48.0 / M300_MAX_FLIGHT_TIME_MIN - 1) * 100:+.0f} % against "
+                "DJI's figure.",
+                "",
+            ]
+    warn = [f"{n}: {w}" for n, _, r in runs for w in r.get("warnings", [])]
+    if warn:
+        md += ["Warnings of the rerun:", "", *[f"- {w}" for w in warn], ""]
+    return md
+
+
+def _section_jain(docs, reruns=None) -> list[str]:
     dj = docs["jain2020_verification"]
     st = dj["best_stages_detail"]
 
@@ -338,7 +553,12 @@ def _section_jain(docs) -> list[str]:
         "## Verification vs Jain et al. 2020 (sec. 2.3)",
         "",
         *TABLE_HEAD,
-        _row("hover power at 0.98 kg [W]", 159.0, pack(0, "power_W"), "calibrated"),
+        _row(
+            "hover power at 0.98 kg [W]",
+            159.0,
+            pack(0, "power_W"),
+            f"{BY_CONSTRUCTION} (motor efficiency calibrated to it)",
+        ),
         _row("pack 1 mass [kg]", 0.187, pack(0, "pack_mass_kg"), "within 5 %"),
         _row("pack 2 mass [kg]", 0.201, pack(1, "pack_mass_kg"), "within 5 %"),
         _row("pack 1 capacity [mAh]", 2200.0, pack(0, "capacity_mAh"), ""),
@@ -354,6 +574,8 @@ def _section_jain(docs) -> list[str]:
         "Our packs come straight from the paper's W3 fit at the capacity eq. 2 gives; the paper's",
         "0.187 kg for 2.2 Ah is lighter than its own W3 at 2.2 Ah (0.194 kg), so part of the gap",
         "is in the paper's arithmetic.",
+        "",
+        efficiency_range_text(_config("jain2020_verification")),
         "",
     ]
 
@@ -372,16 +594,26 @@ KNOWN_DIFFERENCES = [
     "- Airfoil data: the paper's RANS NACA 0012 polars are unpublished; we use a NeuralFoil",
     "  NACA 0012 table (docs/polars.md).",
     "- Motor: the paper's thrust-dependent efficiency tables are unpublished; a constant",
-    "  efficiency is calibrated once per vehicle (values in the configs).",
+    "  efficiency is calibrated once per vehicle (values in the configs, each with a comment on",
+    "  whether it is inside the physical range; the M300's is not, and its section reruns the",
+    "  case on realistic inputs).",
     "- Pitch, blade count and root cut-out are not given; one rule (best hover FM at take-off)",
     "  is applied to every case.",
     "",
 ]
 
 
-def report_markdown(docs: dict, *, missing: Sequence[str] = (), extra: Sequence[str] = ()) -> str:
+def report_markdown(
+    docs: dict,
+    *,
+    missing: Sequence[str] = (),
+    extra: Sequence[str] = (),
+    reruns: dict | None = None,
+) -> str:
     """REPRODUCTION.md from the per-case documents; sections whose cases are absent are skipped
-    and, when ``missing`` is non-empty, the report is marked INCOMPLETE."""
+    and, when ``missing`` is non-empty, the report is marked INCOMPLETE. ``reruns``: the
+    realistic-input documents of :data:`REALISTIC_RERUNS` (by case name), shown beside their
+    cases."""
     md = [
         "# Reproduction of Kim & Son (2025), Drones 9(9) 616",
         "",
@@ -389,6 +621,11 @@ def report_markdown(docs: dict, *, missing: Sequence[str] = (), extra: Sequence[
         "calibration it uses are in `configs/<case>.toml` (written by",
         "`scripts/calibrate_cases.py`). Per-case outputs (sweep.json, sweep.csv, figures) are in",
         "the sub-folders. Gap = (ours - paper) / paper.",
+        "",
+        f"A goal of {BY_CONSTRUCTION} marks a calibration target: there our figure equals the",
+        "paper's because a calibrated or derived input was chosen to make it so, not because the",
+        "model predicts it. Each section says whether its calibrated value is inside its physical",
+        "range and flags it when it is not.",
         "",
     ]
     if missing:
@@ -400,7 +637,7 @@ def report_markdown(docs: dict, *, missing: Sequence[str] = (), extra: Sequence[
         ]
     for needs, section in CASE_SECTIONS:
         if all(n in docs for n in needs):
-            md += section(docs)
+            md += section(docs, reruns or {})
     md += KNOWN_DIFFERENCES
     for text in extra:
         md += [text.rstrip("\n"), ""]
@@ -456,11 +693,24 @@ def _str_dict(v) -> bool:
     return isinstance(v, dict) and all(isinstance(x, str) for x in v.values())
 
 
-def _load_doc(out_dir: pathlib.Path, name: str) -> dict | None:
+def _load_doc(out_dir: pathlib.Path, name: str, file: str = "sweep.json") -> dict | None:
     try:
-        return json.loads((out_dir / name / "sweep.json").read_text(encoding="utf-8"))
+        return json.loads((out_dir / name / file).read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
         return None
+
+
+def _case_config(name: str, max_stages: int | None):
+    """Case ``name``'s config, its sweep capped at ``max_stages`` (None: the config's own)."""
+    cfg = load_config(CONFIG_DIR / f"{name}.toml")
+    if max_stages is not None and max_stages < cfg.mission.max_stages:
+        mission = dataclasses.replace(
+            cfg.mission,
+            max_stages=max_stages,
+            plot_stages=tuple(s for s in cfg.mission.plot_stages if s <= max_stages) or (1,),
+        )
+        cfg = dataclasses.replace(cfg, mission=mission)
+    return cfg
 
 
 def _sha256_json(obj) -> str:
@@ -525,6 +775,7 @@ def reproduce(
     }
     run_hash = _sha256_json({"configs": digests, "settings": settings})
     docs: dict[str, dict] = {}
+    reruns: dict[str, dict] = {}  # REALISTIC_RERUNS: the case on realistic inputs
     files: dict[str, list[str]] = {}  # case (or "sections", REPORT) -> its outputs, relative
     done_sections: dict[str, str] = {}
     if resume:
@@ -547,6 +798,10 @@ def reproduce(
                 if doc is not None:
                     docs[name] = doc
                     files[name] = _case_files(manifest, name)
+                    if f"{name}/{RERUN_FILE}" in files[name]:  # verified with the case
+                        rerun = _load_doc(out_dir, name, RERUN_FILE)
+                        if rerun is not None:
+                            reruns[name] = rerun
                 else:
                     print(
                         f"{out_dir / name}: not trusted ({reason or 'sweep.json unreadable'}); "
@@ -587,19 +842,21 @@ def reproduce(
         }
         atomic_write_text(out_dir / CHECKPOINT, dumps_json(ck))
 
+    def run_rerun(name: str, cfg) -> None:
+        """The case on realistic inputs: the same shapes, so its compiled sweep re-executes."""
+        rerun = run_case(realistic_config(cfg))
+        atomic_write_text(out_dir / name / RERUN_FILE, dumps_json(rerun))
+        with deferred_interrupts():
+            reruns[name] = rerun
+            files[name] = sorted({*files[name], f"{name}/{RERUN_FILE}"})
+            save_checkpoint(False)
+            save_manifest()
+
     todo = [c for c in cases if c not in docs]
     save_checkpoint(False)
     try:
         for name in tqdm(todo, desc="paper cases", disable=not progress, unit="case"):
-            cfg = load_config(CONFIG_DIR / f"{name}.toml")
-            if max_stages is not None and max_stages < cfg.mission.max_stages:
-                mission = dataclasses.replace(
-                    cfg.mission,
-                    max_stages=max_stages,
-                    plot_stages=tuple(s for s in cfg.mission.plot_stages if s <= max_stages)
-                    or (1,),
-                )
-                cfg = dataclasses.replace(cfg, mission=mission)
+            cfg = _case_config(name, max_stages)
             doc = run_case(cfg)
             written = write_sweep_outputs(doc, out_dir / name)
             with deferred_interrupts():  # checkpoint and manifest agree, then a Ctrl-C
@@ -607,6 +864,11 @@ def reproduce(
                 files[name] = [f"{name}/{pathlib.Path(p).name}" for p in written]
                 save_checkpoint(False)
                 save_manifest()
+            if name in REALISTIC_RERUNS:
+                run_rerun(name, cfg)
+        for name in cases:  # a resumed case whose rerun is not on disk (an older output set)
+            if name in REALISTIC_RERUNS and name in docs and name not in reruns:
+                run_rerun(name, _case_config(name, max_stages))
         for fn in sections:
             name = _section_name(fn)
             if name in done_sections:
@@ -626,7 +888,7 @@ def reproduce(
             missing = [c for c in cases if c not in docs]
             atomic_write_text(
                 out_dir / REPORT,
-                report_markdown(docs, missing=missing or ["report sections"]),
+                report_markdown(docs, missing=missing or ["report sections"], reruns=reruns),
             )
             save_checkpoint(False)
             save_manifest()
@@ -634,7 +896,7 @@ def reproduce(
     extra = [done_sections[_section_name(fn)] for fn in sections]
     path = out_dir / REPORT
     with deferred_interrupts(raise_after=False):
-        atomic_write_text(path, report_markdown(docs, extra=extra))
+        atomic_write_text(path, report_markdown(docs, extra=extra, reruns=reruns))
         save_checkpoint(True)
         files[REPORT] = [REPORT]
         save_manifest()  # last: the manifest of the finished set

@@ -20,6 +20,7 @@ from stagedrone_jax.analyses.uncertainty import (
     rank_by_magnitude,
 )
 from stagedrone_jax.app.plots import plot_uncertainty
+from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models, design_from_config
 from stagedrone_jax.io.config import load_config
 from stagedrone_jax.system.models import Models
@@ -38,7 +39,16 @@ def sensitivities(cfg, models: Models | None = None, *, max_stages: int | None =
     mode = mission.mode
     n_max = max_stages or mission.max_stages
     target_h = (mission.target_endurance_min or 0.0) / 60.0
-    r = to_numpy(evaluate_sweep(models, target_h, np.asarray([1]), mode=mode, max_stages=n_max))
+    r = to_numpy(
+        evaluate_sweep(
+            models,
+            target_h,
+            np.asarray([1]),
+            mode=mode,
+            max_stages=n_max,
+            runner=program_cache.call,
+        )
+    )
     bi = int(r["best_index"])
     quantity = "total_battery_mass_kg" if mode == "target" else "endurance_min"
     if bi < 0:
@@ -106,7 +116,14 @@ def uncertainty_report_markdown(
         n = max_stages or mission.max_stages
         target_h = (mission.target_endurance_min or 0.0) / 60.0
         r = to_numpy(
-            evaluate_sweep(models, target_h, np.asarray([1]), mode=mission.mode, max_stages=n)
+            evaluate_sweep(
+                models,
+                target_h,
+                np.asarray([1]),
+                mode=mission.mode,
+                max_stages=n,
+                runner=program_cache.call,
+            )
         )
         bi = int(r["best_index"])
         best = int(r["stage_counts"][bi]) if bi >= 0 else None

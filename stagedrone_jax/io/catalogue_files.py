@@ -133,7 +133,13 @@ def _read_rows(path: pathlib.Path, delimiter: str, what: str):
     lines = text.splitlines()
     if not lines or not lines[0].strip():
         raise CatalogueFileError(f"{path}:1: empty {what} (expected a header line)")
-    rows = list(csv.reader(lines, delimiter=delimiter))
+    reader = csv.reader(lines, delimiter=delimiter)
+    try:
+        rows = list(reader)
+    except csv.Error as e:  # e.g. a field longer than the csv module's limit
+        raise CatalogueFileError(
+            f"{path}:{reader.line_num}: not a readable CSV row ({e})"
+        ) from None
     return [h.strip() for h in rows[0]], [(i + 2, r) for i, r in enumerate(rows[1:]) if any(r)]
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from stagedrone_jax._resources import DATA_DIR
 from stagedrone_jax.components.motor import EfficiencyTable, PowerTable
+from stagedrone_jax.io.text_files import read_csv_text
 from stagedrone_jax.numerics.units import G0
 
 __all__ = [
@@ -44,11 +45,12 @@ class MotorTableError(ValueError):
 def _read_table(path, value_cols: dict[str, float], what: str):
     """Read (thrust_N, value) columns; ``value_cols`` maps accepted names to a scale factor."""
     path = pathlib.Path(path)
+    text = read_csv_text(path, MotorTableError, what)
+    reader = csv.reader(text.splitlines())
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as e:
-        raise MotorTableError(f"{path}: cannot read {what} ({e})") from e
-    rows = list(csv.reader(text.splitlines()))
+        rows = list(reader)
+    except csv.Error as e:  # e.g. a field longer than the csv module's limit
+        raise MotorTableError(f"{path}:{reader.line_num}: not a readable CSV row ({e})") from None
     if not rows:
         raise MotorTableError(f"{path}:1: empty {what} (expected a header line)")
     header = [h.strip() for h in rows[0]]

@@ -20,6 +20,7 @@ import numpy as np
 from stagedrone_jax._resources import DATA_DIR
 from stagedrone_jax.analyses.pack_fit import Catalogue, CatalogueFit, fit_packs, paper_vs_packs
 from stagedrone_jax.components.pack import CELL_VOLTAGE_V, CHEMISTRIES, PackMassModel
+from stagedrone_jax.io.text_files import read_csv_text
 from stagedrone_jax.io.writer import atomic_write_text
 
 __all__ = [
@@ -50,6 +51,9 @@ _VOLT_COLS = ("voltage_v",)
 #: slip or a typo, and refused (a capacity of 1e200 mAh overflowed the fit and hung LAPACK).
 MAX_CATALOGUE_CAPACITY_mAh = 1e6
 MAX_CATALOGUE_MASS_kg = 1000.0
+#: Largest cell count (in series) a catalogue row may give: multirotor packs go to 12S-24S (and
+#: a config's battery.cells to 24); far more is a typo (1e300 cells overflowed the int array)
+MAX_CATALOGUE_CELLS = 100
 
 
 def read_catalogue(csv_path) -> Catalogue:
@@ -66,19 +70,22 @@ def read_catalogue(csv_path) -> Catalogue:
     Raises:
         CatalogueError: missing file or column, or a row whose value cannot be parsed or is not
             positive, or a capacity above :data:`MAX_CATALOGUE_CAPACITY_mAh` (1e6 mAh) or a mass
-            above :data:`MAX_CATALOGUE_MASS_kg` (1000 kg); the message names the file, the line
+            above :data:`MAX_CATALOGUE_MASS_kg` (1000 kg) or a cell count above
+            :data:`MAX_CATALOGUE_CELLS` (100), or a file that is not UTF-8 CSV text; the message
+            names the file, the line
             and the column.
     """
     path = pathlib.Path(csv_path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as e:
-        raise CatalogueError(f"{path}: cannot read battery catalogue ({e})") from e
+    text = read_csv_text(path, CatalogueError, "battery catalogue")
     lines = text.splitlines()
     if not lines or not lines[0].strip():
         raise CatalogueError(f"{path}:1: empty battery catalogue (expected a header line)")
     delim = ";" if lines[0].count(";") >= lines[0].count(",") and ";" in lines[0] else ","
-    rows = list(csv.reader(lines, delimiter=delim))
+    reader = csv.reader(lines, delimiter=delim)
+    try:
+        rows = list(reader)
+    except csv.Error as e:  # e.g. a field longer than the csv module's limit
+        raise CatalogueError(f"{path}:{reader.line_num}: not a readable CSV row ({e})") from None
     header = [h.strip() for h in rows[0]]
     lower = [h.lower() for h in header]
 
@@ -147,11 +154,18 @@ def read_catalogue(csv_path) -> Catalogue:
                 )
             n = int(round(n))
         else:
-            n = int(round(value(row, i_volt, lineno) / CELL_VOLTAGE_V))
+            n = round(value(row, i_volt, lineno) / CELL_VOLTAGE_V)
             if n < 1:
                 raise CatalogueError(
                     f"{path}:{lineno}: column {header[i_volt]!r}: voltage below one cell"
                 )
+        if n > MAX_CATALOGUE_CELLS:
+            col = header[i_cells if i_cells is not None else i_volt]
+            raise CatalogueError(
+                f"{path}:{lineno}: column {col!r}: {n:g} cells in series is above "
+                f"{MAX_CATALOGUE_CELLS}, more than any pack; a typo?"
+            )
+        n = int(n)
         cells.append(n)
         caps.append(cap)
         masses.append(mass)
@@ -255,7 +269,10 @@ def _field(d: Mapping, name: str, where: str, *, default=None, rule=None, allowe
         return default
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         raise ValueError(f"{where}: {name} = {x!r}: expected a number")
-    v = float(x)
+    try:
+        v = float(x)
+    except OverflowError:  # an integer with hundreds of digits
+        v = math.inf
     if not math.isfinite(v) or (rule is not None and not rule(v)):
         need = f"must be finite{', ' + allowed if allowed else ''}"
         raise ValueError(f"{where}: {name} = {x!r}: {need}")
@@ -285,8 +302,12 @@ def load_models(path) -> dict[int, PackMassModel]:
     path = pathlib.Path(path)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+    except (OSError, ValueError) as e:  # also: not UTF-8, bad JSON, a 5000-digit integer
         raise ValueError(f"{path}: cannot read battery model JSON ({e})") from e
+    except RecursionError:  # arrays or objects nested thousands deep
+        raise ValueError(
+            f"{path}: cannot read battery model JSON (nested too deep to be a model file)"
+        ) from None
     if not isinstance(doc, dict) or doc.get("format") != _FORMAT or "models" not in doc:
         raise ValueError(f"{path}: not a battery model file (expected format {_FORMAT!r})")
     if not isinstance(doc["models"], dict):
@@ -339,7 +360,7 @@ def load_models(path) -> dict[int, PackMassModel]:
             raise ValueError(f"{where}: cells = {cells!r}: expected a whole number >= 1")
         try:
             cells_f = float(cells)
-        except ValueError:
+        except (ValueError, OverflowError):
             cells_f = math.nan
         if not (math.isfinite(cells_f) and cells_f >= 1 and cells_f == round(cells_f)):
             raise ValueError(f"{where}: cells = {cells!r}: expected a whole number >= 1")

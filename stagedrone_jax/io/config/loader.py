@@ -140,13 +140,22 @@ def _resolve_path(f: Field, value: str, base_dir: Path) -> tuple[str, str | None
         return value, f"{shown} must not be empty"
     if f.builtin_names is not None and value in f.builtin_names:
         return value, None
-    p = Path(value).expanduser()
-    if not p.is_absolute():
-        p = base_dir / p
-    if p.exists():
+    try:
+        here = Path(value).expanduser()
+    except RuntimeError:  # "~name/...": no such user, or no home folder to expand "~" to
+        return value, (
+            f"{shown}: cannot expand {value.split('/')[0]!r} (no such user or home folder); "
+            "give an absolute path or a path relative to the config file"
+        )
+    p = here if here.is_absolute() else base_dir / here
+    try:
+        found = p.exists()
+        in_cwd = not found and not here.is_absolute() and here.exists()
+    except OSError as exc:  # e.g. a name longer than the file system allows (ENAMETOOLONG)
+        return value, f"{shown}: not usable as a path ({exc.strerror or exc})"
+    if found:
         return str(p.resolve()), None
-    here = Path(value).expanduser()
-    if not here.is_absolute() and here.exists() and here.resolve() != p.resolve():
+    if in_cwd and here.resolve() != p.resolve():
         # it would be found in the working folder, which is not where relative paths point
         return value, (
             f"{shown}: not found relative to the config file's folder ({p}); relative paths "
@@ -336,12 +345,16 @@ def _key_at(text: str, line_no: int) -> str:
     """The dotted key assigned on line ``line_no`` (1-based), with its [section]."""
     section = ""
     lines = text.splitlines()
+
+    def bare(name: str) -> str:  # TOML allows quoted names: ["rotor"], "radius_m" = ...
+        return ".".join(part.strip().strip("\"'") for part in name.split("."))
+
     for ln in lines[: line_no - 1]:
-        m = re.match(r"\s*\[\s*([A-Za-z0-9_.-]+)\s*\]\s*(#.*)?$", ln)
+        m = re.match(r"\s*\[\s*([A-Za-z0-9_.\"' -]+?)\s*\]\s*(#.*)?$", ln)
         if m:
-            section = m.group(1)
+            section = bare(m.group(1))
     m = re.match(r"\s*([A-Za-z0-9_.\"' -]+?)\s*=", lines[line_no - 1]) if lines else None
-    key = m.group(1).strip() if m else "?"
+    key = bare(m.group(1)) if m else "?"
     return f"{section}.{key}" if section else key
 
 

@@ -13,6 +13,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from stagedrone_jax.components.loss_values import REALISTIC
 from stagedrone_jax.io.writer import atomic_write_text
 
 from .document import BY_SECTION, SECTIONS, Config
@@ -71,7 +72,10 @@ _STARTER_VALUES: dict[str, Any] = {
     "rotor.twist_deg": 25.0,
     "rotor.pitch_075_deg": 12.0,
     "battery.cells": 6,
-    "mission.target_endurance_min": 120.0,  # feasible with the default 0.8 motor efficiency
+    "mission.target_endurance_min": 70.0,  # feasible with the realistic losses, 0.8 motor eff.
+    # the realistic loss and hardware set (components/loss_values.py, docs/realistic_losses.md):
+    # a new vehicle is not sized on the paper's loss-free model
+    **{f"losses.{k}": v for k, v in REALISTIC.items()},
 }
 
 # Example values shown commented out in the starter config.
@@ -101,18 +105,32 @@ def _wrap_comment(text: str, indent: str = "# ") -> list[str]:
     return textwrap.wrap(text, width=98, initial_indent=indent, subsequent_indent=indent)
 
 
-def starter_config_text() -> str:
+#: what the starter says of its [losses] section (both forms)
+_LOSSES_NOTE = (
+    "The [losses] section has the realistic loss and hardware set ON (ESC efficiency, pack "
+    "resistance, usable capacity, landing reserve, release and parachute mass per pack, the "
+    "pack rack, avionics power; values and sources in docs/realistic_losses.md). The paper's "
+    "model has them all off: set a key to its default to switch that loss off."
+)
+
+
+def starter_config_text(minimal: bool = False) -> str:
     """A fully commented starter TOML generated from the schema.
 
     Every key appears with its type, unit, allowed range and doc as comments; active values are
-    the defaults plus example values for a 7 kg quadrotor; keys that do not apply to those
-    choices are shown commented out.
+    the defaults plus example values for a 7 kg quadrotor and the realistic loss set
+    (:data:`~stagedrone_jax.components.loss_values.REALISTIC`); keys that do not apply to those
+    choices are shown commented out. ``minimal``: only the keys the starter sets (the same
+    vehicle and losses), one line each with its unit, for a user who knows the reference.
     """
+    if minimal:
+        return _minimal_starter_text()
     lines = [
         "# stagedrone_jax case configuration (starter, generated from the schema).",
         "# Units are in the key names; every key is documented below with its type, unit,",
         "# allowed range and default. Relative paths are relative to this file.",
         "# Full reference: docs/config_reference.md.",
+        *_wrap_comment(_LOSSES_NOTE),
     ]
     active: dict[str, dict[str, Any]] = {}
     for sec, fields in BY_SECTION.items():
@@ -147,8 +165,28 @@ def starter_config_text() -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_starter_config(path: str | os.PathLike[str], force: bool = False) -> Path:
-    """Write :func:`starter_config_text` to ``path`` atomically; returns the path.
+def _minimal_starter_text() -> str:
+    lines = [
+        "# stagedrone_jax case configuration (minimal starter: a 7 kg quadrotor).",
+        "# Only the keys set here; every other key takes its default. `stagedrone init` writes",
+        "# the fully commented form; all keys: docs/config_reference.md.",
+        *_wrap_comment(_LOSSES_NOTE),
+    ]
+    for sec, fields in BY_SECTION.items():
+        chosen = [f for f in fields.values() if f.dotted in _STARTER_VALUES]
+        if not chosen:
+            continue
+        lines += ["", f"[{sec}]"]
+        for f in chosen:  # the allowed text carries the unit
+            lines.append(f"{f.key} = {toml_value(_STARTER_VALUES[f.dotted])}  # {f.allowed_text()}")
+    return "\n".join(lines) + "\n"
+
+
+def write_starter_config(
+    path: str | os.PathLike[str], force: bool = False, minimal: bool = False
+) -> Path:
+    """Write :func:`starter_config_text` (``minimal``: the short form) to ``path`` atomically;
+    returns the path.
 
     Raises:
         FileExistsError: when ``path`` exists and ``force`` is false.
@@ -156,5 +194,5 @@ def write_starter_config(path: str | os.PathLike[str], force: bool = False) -> P
     p = Path(path)
     if p.exists() and not force:
         raise FileExistsError(f"{p} already exists; pass force=True (--force) to overwrite it")
-    atomic_write_text(p, starter_config_text())
+    atomic_write_text(p, starter_config_text(minimal))
     return p
