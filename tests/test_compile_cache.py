@@ -74,3 +74,20 @@ def test_results_identical_cold_warm_damaged_and_off(small_config, tmp_path):
     assert off == cold
     nocache, _ = _sweep(small_config, tmp_path / "flag", tmp_path / "unused", "--no-cache")
     assert nocache == cold and not (tmp_path / "unused").exists()
+
+
+def test_program_store_has_its_own_switch(tmp_path):
+    """STAGEDRONE_PROGRAM_CACHE=off keeps the compilation cache and drops the stored traced
+    programs (for A/B timing); the default keeps both in one folder."""
+    code = (
+        "from stagedrone_jax.io.compile_cache import enable_compilation_cache\n"
+        "from stagedrone_jax.io import program_cache\n"
+        "print(enable_compilation_cache(), program_cache.folder())\n"
+    )
+    for switch, programs in (("off", "None"), ("", str(tmp_path / "c" / "programs"))):
+        env = {**os.environ, ENV_VAR: str(tmp_path / "c"), "STAGEDRONE_PROGRAM_CACHE": switch}
+        proc = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+        )
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.split() == [str(tmp_path / "c"), programs]

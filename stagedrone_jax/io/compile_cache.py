@@ -30,6 +30,7 @@ from stagedrone_jax.io import program_cache
 __all__ = ["ENV_VAR", "cache_dir_from_env", "enable_compilation_cache"]
 
 ENV_VAR = "STAGEDRONE_CACHE_DIR"
+PROGRAMS_ENV_VAR = "STAGEDRONE_PROGRAM_CACHE"
 _OFF = {"off", "0", "none", "false", "no"}
 
 
@@ -93,5 +94,7 @@ def enable_compilation_cache(path: pathlib.Path | str | None = "env") -> pathlib
     jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
     if not isinstance(warnings.showwarning, _DamagedEntryNotice):
         warnings.showwarning = _DamagedEntryNotice(folder)
-    program_cache.set_folder(folder / "programs")  # traced programs, beside the compiled ones
+    # traced programs, beside the compiled ones (STAGEDRONE_PROGRAM_CACHE=off: compiled only)
+    programs_off = os.environ.get(PROGRAMS_ENV_VAR, "").strip().lower() in _OFF
+    program_cache.set_folder(None if programs_off else folder / "programs")
     return folder
