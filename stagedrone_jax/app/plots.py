@@ -86,6 +86,21 @@ def plot_case(doc, out_dir) -> list[pathlib.Path]:
     if doc["best"]["stages"]:
         b = doc["best"]["stages"]
         ax.plot([b], [y[counts.tolist().index(b)]], "o", color="C2", label=f"best: {b} stages")
+    if doc["mode"] != "max_endurance":
+        # a runaway tail (hundreds of kg at large I) would flatten the region that matters, near
+        # the budget: the axis stops at 4 x the budget and the counts beyond it are marked
+        top = 4.0 * doc["inputs"]["battery_budget_kg"]
+        off = np.isfinite(y) & (y > top)
+        if off.any():
+            ax.set_ylim(0.0, top)
+            ax.plot(
+                counts[off],
+                np.full(off.sum(), 0.985 * top),
+                "^",
+                color="C3",
+                ms=4,
+                label=f"off scale (up to {np.nanmax(y):.3g} kg)",
+            )
     ax.set_xscale("log")
     ax.set_xlabel("number of battery stages I")
     ax.set_title(f"{doc['case']}: stage-count sweep")
