@@ -77,7 +77,11 @@ def _prepare_out(out: pathlib.Path, force: bool, names: list[str]) -> None:
     that fails before that leaves nothing behind."""
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder (nothing was written)")
-    existing = [n for n in names if os.path.lexists(out / n)]
+    # the manifest counts too: a run replaces it, and the one there may be a user's file or
+    # another command's (its output set would lose its record)
+    from stagedrone_jax.io.writer import MANIFEST_NAME
+
+    existing = [n for n in [*names, MANIFEST_NAME] if os.path.lexists(out / n)]
     if existing and not force:
         raise UserError(
             f"{out}: already holds {', '.join(existing)}; use --force to overwrite "
@@ -532,8 +536,9 @@ def cmd_optimize(args) -> int:
             f"{args.config}: rotor.geometry_file is set; `optimize` designs parametric "
             "rotors only (give radius_m, solidity, twist_deg, pitch)"
         )
-    if not args.resume:  # a resumed run may be past the grid search the estimate counts
-        _check_memory(cfg, "optimize")
+    # a resumed run too: with no checkpoint, or one saved before the grid search ended, it runs
+    # the grid search the estimate counts (and a run the estimate let start may resume)
+    _check_memory(cfg, "optimize")
     with _locked_out(out, "optimize"):
         if args.force:
             (out / CHECKPOINT_NAME).unlink(missing_ok=True)

@@ -34,6 +34,7 @@ import os
 import pathlib
 import re
 import signal
+import stat
 import sys
 import tempfile
 import time
@@ -254,6 +255,16 @@ class OutputLock:
                     f"--out {out}: cannot write in this folder ({exc.strerror or exc}); "
                     "nothing was written"
                 ) from None
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode) or st.st_nlink > 1:
+                # a hard link (O_NOFOLLOW stops only a symbolic one): the lock's text would
+                # overwrite the linked file
+                os.close(fd)
+                self._drop_created_dir()
+                raise OutputError(
+                    f"--out {out}: {self.path.name} is not a plain file of its own (a hard link "
+                    "or a special file); remove it (nothing was written)"
+                )
             try:
                 if fcntl is None:
                     raise OSError("no flock on this system")
