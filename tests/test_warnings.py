@@ -181,3 +181,24 @@ def test_takeoff_hover_columns_of_a_fixed_takeoff_sweep(tmp_path):
     assert len(rows) == len(doc["stage_counts"])
     assert float(rows[3]["hover_motor_W_per_kg"]) == cols["hover_motor_W_per_kg"][3]
     assert rows[3]["hover_throttle"] == ""
+
+
+def test_a_rotor_too_large_for_its_frame_is_a_notice():
+    """Issue 18 (rotor-to-frame size): the issue's 9 kg hexacopter with radius_m = 1.9 needs arms
+    of 1.9 x 1.1 / sin(30 deg) = 4.18 m; recomputed here from the tube-in-bending law (FAST-UAV /
+    Budinger et al. 2020: D = (32 F L / (pi sigma (1 - k^4)))^(1/3), rho 1700 kg/m^3, sigma
+    280 MPa / 4, k = 0.9, body 0.347 / 0.14 x arms) the frame weighs about 31 kg, so the
+    notice fires; the paper's vehicles pass."""
+    import math
+
+    from stagedrone_jax.app.case import frame_size_warning
+
+    arm = 1.9 * 1.1 / math.sin(math.pi / 6)
+    f_max = 2.0 * 9.0 * 9.80665 / 6
+    d = (32 * f_max * arm / (math.pi * 70e6 * (1 - 0.9**4))) ** (1 / 3)
+    arms = 6 * 1700 * math.pi / 4 * d**2 * (1 - 0.81) * arm
+    frame = arms * (1 + 0.347 / 0.14)
+    text = frame_size_warning(6, 1.9, 9.0)
+    assert text is not None and f"{arm:.3g} m" in text and f"{frame:.3g} kg" in text
+    for n, r, m in ((4, 0.30, 7.0), (4, 0.267, 9.0), (4, 0.45, 25.0), (6, 0.267, 9.0)):
+        assert frame_size_warning(n, r, m) is None, (n, r, m)

@@ -14,6 +14,7 @@ from stagedrone_jax.aero.bemt import RotorStatus
 from stagedrone_jax.analyses.case import evaluate_allocation, evaluate_sweep, to_numpy
 from stagedrone_jax.analyses.uncertainty import monte_carlo
 from stagedrone_jax.app.plots import plot_case
+from stagedrone_jax.components.scaling import FrameModel, arm_length_m
 from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models_and_parts, build_spreads
 from stagedrone_jax.io.config import Config, ConfigError, LossesConfig
@@ -207,6 +208,12 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
             f"= {float(models.rotor.radius_m):g} m for {cfg.vehicle.n_rotors} rotors lifting "
             f"{cfg.vehicle.takeoff_mass_kg:g} kg): check the units of the radius and the mass"
         )
+    if cfg.vehicle.parts == "given":  # scaled parts size the frame for the rotors themselves
+        frame = frame_size_warning(
+            cfg.vehicle.n_rotors, float(models.rotor.radius_m), cfg.vehicle.takeoff_mass_kg
+        )
+        if frame:
+            base["warnings"].append(frame)
     if mission.mode == "target":
         base["target_endurance_min"] = mission.target_endurance_min
         if closure:
@@ -249,6 +256,32 @@ MOTOR_EFFICIENCY_PEAK = 0.91
 #: (5 in props: ~200); the bounds are a decade outside that, to catch a unit slip (a radius
 #: in inches or cm, a mass in g), not to judge a design
 DISK_LOADING_N_M2 = (5.0, 2000.0)
+
+
+#: a frame heavier than this fraction of the take-off mass, for rotors that must not overlap,
+#: means a rotor too large for the vehicle: the bound is set to catch a unit slip (a radius in
+#: inches or cm), not to judge a design, like DISK_LOADING_N_M2
+FRAME_SHARE_LIMIT = 0.5
+
+
+def frame_size_warning(n_rotors: int, radius_m: float, takeoff_mass_kg: float) -> str | None:
+    """The rotor-to-frame sanity notice: ``n_rotors`` rotors of ``radius_m`` [m] need arms of
+    at least L = R (1 + 0.1) / sin(pi / n) (no overlap, 10 % clearance), and arms in bending at a
+    thrust-to-weight of 2 plus the body scaled with them (components/scaling.py ``FrameModel``,
+    Budinger et al. 2020 / FAST-UAV) weigh a frame mass; above :data:`FRAME_SHARE_LIMIT` of the
+    take-off mass [kg] the message says so (None otherwise)."""
+    arm = float(arm_length_m(radius_m, n_rotors))
+    thrust_max = 2.0 * takeoff_mass_kg * G0 / n_rotors
+    frame_kg = float(FrameModel().frame_mass_kg(thrust_max, arm, n_rotors))
+    if frame_kg <= FRAME_SHARE_LIMIT * takeoff_mass_kg:
+        return None
+    return (
+        f"rotor.radius_m = {radius_m:g} m is large for a {takeoff_mass_kg:g} kg vehicle: "
+        f"{n_rotors} rotors that do not overlap need arms of at least {arm:.3g} m, and a frame "
+        f"of that size (arms sized in bending at thrust-to-weight 2, docs/scaling.md) would "
+        f"weigh about {frame_kg:.3g} kg, more than {FRAME_SHARE_LIMIT:.0%} of the take-off "
+        "mass: check the units of the radius"
+    )
 
 
 def _hover_summary(cfg, models, r, bi: int) -> dict:
