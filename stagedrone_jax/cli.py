@@ -194,6 +194,12 @@ def cmd_rotor(args) -> int:
             rotor = build_rotor(cfg)
             polar = build_polar(cfg)
             tip_loss, hub_loss, swirl = cfg.rotor.tip_loss, cfg.rotor.hub_loss, cfg.rotor.swirl
+            model = {
+                "root": cfg.rotor.root,
+                "compressibility": cfg.rotor.compressibility,
+                "mach_drag_rise": cfg.rotor.mach_drag_rise,
+                "stall_delay": cfg.rotor.stall_delay,
+            }
             # the config's [atmosphere]
             base_air = {k: float(getattr(cfg.atmosphere, k)) for k in air}
         else:
@@ -212,6 +218,7 @@ def cmd_rotor(args) -> int:
             except ValueError as exc:
                 raise UserError(str(exc)) from None
             tip_loss, hub_loss, swirl = True, False, False
+            model = {"root": "bracket", "compressibility": False, "stall_delay": False}
             base_air = {k: float(getattr(Atmosphere(), k)) for k in air}  # ISA sea level
     extended = [w for w in polar_notices if issubclass(w.category, PolarExtendedWarning)]
     for w in extended[:3]:
@@ -223,14 +230,10 @@ def cmd_rotor(args) -> int:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     hub_loss = hub_loss if args.hub_loss is None else args.hub_loss
     swirl = swirl if args.swirl is None else args.swirl
-    opts = BemtOptions(
-        tip_loss,
-        hub_loss,
-        swirl,
-        root=args.root,
-        compressibility=args.compressibility,
-        stall_delay=args.stall_delay,
-    )
+    for name in ("root", "compressibility", "stall_delay"):  # an option given wins
+        if getattr(args, name) is not None:
+            model[name] = getattr(args, name)
+    opts = BemtOptions(tip_loss, hub_loss, swirl, **model)
     air = {k: base_air[k] if v is None else v for k, v in air.items()}
     atm = Atmosphere(**{k: jnp.asarray(v, float) for k, v in air.items()})
     sound_m_s = air["speed_of_sound_m_s"]
@@ -692,20 +695,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--root",
         choices=("bracket", "outermost", "blend"),
-        default="bracket",
+        default=None,
         help="inflow root where a station at an abrupt stall edge has several: the one the "
-        "search reaches (bracket, the default and the paper cases'), the attached-flow one "
-        "(outermost), or a blend continuous in pitch and rpm (blend; docs/validation.md 6)",
+        "search reaches (bracket, the paper cases'), the attached-flow one (outermost), or a "
+        "blend continuous in pitch and rpm (blend; docs/validation.md 6) [default: the config's "
+        "rotor.root, or bracket]",
     )
     r.add_argument(
         "--compressibility",
-        action="store_true",
-        help="Prandtl-Glauert lift correction below Mach 0.7 [default: off]",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="Prandtl-Glauert lift correction below the drag-rise Mach [default: the config's "
+        "rotor.compressibility and rotor.mach_drag_rise, or off and 0.7]",
     )
     r.add_argument(
         "--stall-delay",
-        action="store_true",
-        help="Snel rotational stall delay of the section lift [default: off]",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="Snel rotational stall delay of the section lift [default: the config's "
+        "rotor.stall_delay, or off]",
     )
     for flag, dest, unit, what in (
         ("--density-kg-m3", "density_kg_m3", "kg/m^3", "air density"),

@@ -146,3 +146,34 @@ def test_rotor_explains_every_notice_it_reports(capsys, tmp_path):
     for bit in RotorStatus:
         if int(bit) & int(NOTICE_BITS) and seen & int(bit):
             assert f"notice {int(bit)} ({bit.name}): " in err, bit.name
+
+
+def test_rotor_model_switches_come_from_the_config_too(capsys, tmp_path):
+    """Issue 15: rotor.root / compressibility / mach_drag_rise / stall_delay in the config give
+    the same point as the command-line flags on a config without them; a flag overrides the
+    config (--no-compressibility on a config that turns it on is the plain model); the sweep's
+    models carry the same switches (io.builders)."""
+    from stagedrone_jax.io.builders import bemt_options
+    from stagedrone_jax.io.config import load_config
+
+    plain = _config(tmp_path, "ok")
+    on = tmp_path / "on.toml"
+    on.write_text(
+        plain.read_text().replace(
+            "n_stations = 8",
+            "n_stations = 8\ncompressibility = true\nmach_drag_rise = 0.7\nstall_delay = true",
+        )
+    )
+    by_flags, _ = _points(
+        capsys, tmp_path, "rotor", plain, "--rpm", "3000", "--compressibility", "--stall-delay"
+    )
+    by_config, _ = _points(capsys, tmp_path, "rotor", on, "--rpm", "3000")
+    assert by_config == by_flags
+    ref, _ = _points(capsys, tmp_path, "rotor", plain, "--rpm", "3000")
+    off, _ = _points(
+        capsys, tmp_path, "rotor", on, "--rpm", "3000", "--no-compressibility", "--no-stall-delay"
+    )
+    assert off == ref and by_config[0]["thrust_N"] > ref[0]["thrust_N"]
+    opts = bemt_options(load_config(on))
+    assert (opts.compressibility, opts.stall_delay, opts.mach_drag_rise) == (True, True, 0.7)
+    assert bemt_options(load_config(plain)).root == "bracket"

@@ -190,6 +190,21 @@ def build_models(cfg: Config) -> Models:
     return build_models_and_parts(cfg)[0]
 
 
+def bemt_options(cfg: Config) -> BemtOptions:
+    """The rotor model's switches from ``[rotor]`` (tip and hub loss, swirl, the root choice,
+    compressibility and stall delay)."""
+    r = cfg.rotor
+    return BemtOptions(
+        tip_loss=r.tip_loss,
+        hub_loss=r.hub_loss,
+        swirl=r.swirl,
+        root=r.root,
+        compressibility=r.compressibility,
+        mach_drag_rise=r.mach_drag_rise,
+        stall_delay=r.stall_delay,
+    )
+
+
 def build_models_and_parts(cfg: Config) -> tuple[Models, SizedParts | None]:
     """The model PyTrees and, with ``vehicle.parts = 'scaled'``, the parts sized for the
     take-off mass (their masses make the dry mass, their motor is ``motor.model = 'scaled'``);
@@ -204,9 +219,7 @@ def build_models_and_parts(cfg: Config) -> tuple[Models, SizedParts | None]:
         jnp.asarray(a.viscosity_Pa_s, float),
         jnp.asarray(a.speed_of_sound_m_s, float),
     )
-    options = BemtOptions(
-        tip_loss=cfg.rotor.tip_loss, hub_loss=cfg.rotor.hub_loss, swirl=cfg.rotor.swirl
-    )
+    options = bemt_options(cfg)
     pack = build_pack(cfg)
     sized = None
     if v.parts == "scaled":

@@ -249,6 +249,42 @@ class RotorConfig:
         False,
         doc="Include wake swirl (tangential induction, as CCBlade). Off = the paper's hover BEMT.",
     )
+    root: str = key(
+        "bracket",
+        doc=(
+            "Which inflow root where a blade station's residual has several (an abrupt stall "
+            "edge): 'bracket' the one the search reaches (the paper cases'), 'outermost' the "
+            "attached-flow one, 'blend' a blend continuous in pitch and rpm "
+            "(docs/validation.md section 6)."
+        ),
+        choices=("bracket", "outermost", "blend"),
+    )
+    compressibility: bool = key(
+        False,
+        doc=(
+            "Prandtl-Glauert lift correction (Glauert 1928) below rotor.mach_drag_rise; "
+            "stations above it carry the MACH_ABOVE_DRAG_RISE notice. Off = the paper's model."
+        ),
+    )
+    mach_drag_rise: float = key(
+        0.7,
+        unit="-",
+        doc=(
+            "The section's drag-rise Mach number, where the Prandtl-Glauert correction stops "
+            "(used with rotor.compressibility = true)."
+        ),
+        min=0.0,
+        max=1.0,
+        min_inclusive=False,
+        max_inclusive=False,
+    )
+    stall_delay: bool = key(
+        False,
+        doc=(
+            "Snel rotational stall delay of the inboard section lift (Snel et al. 1993, as "
+            "AirfoilPrep). Off = the paper's model."
+        ),
+    )
 
     @property
     def uses_geometry_file(self) -> bool:
