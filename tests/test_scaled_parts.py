@@ -107,3 +107,8 @@ def _check_circuit_hover_columns(doc, models):
         k = doc["stage_counts"].index(doc["best"]["stages"])
         assert h["motor_current_A"] == pytest.approx(cols["hover_motor_current_A"][k], rel=1e-5)
         assert 0.0 < h["hover_throttle"] < 1.0
+        # the throttle window (ArduPilot's usual hover throttle, 0.2-0.6) is reported as limits
+        by = {c["name"]: c for c in doc["constraints"]}
+        assert by["hover_throttle_max"]["limit"] == 0.6 and by["hover_throttle_min"]["limit"] == 0.2
+        assert by["hover_throttle_max"]["value"] == pytest.approx(h["hover_throttle"], rel=1e-5)
+        assert by["hover_throttle_max"]["ok"] == (h["hover_throttle"] <= 0.6)

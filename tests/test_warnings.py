@@ -202,3 +202,36 @@ def test_a_rotor_too_large_for_its_frame_is_a_notice():
     assert text is not None and f"{arm:.3g} m" in text and f"{frame:.3g} kg" in text
     for n, r, m in ((4, 0.30, 7.0), (4, 0.267, 9.0), (4, 0.45, 25.0), (6, 0.267, 9.0)):
         assert frame_size_warning(n, r, m) is None, (n, r, m)
+
+
+def test_the_best_designs_limits_are_reported_with_value_limit_and_activity(tmp_path):
+    """Issue 14 item 4: each physical limit of the best design with its value, its limit and
+    whether it holds and binds; the values recomputed here from the stage details (tip Mach
+    from rpm, C_T/sigma = T / (rho A (Omega R)^2 sigma), C-rate = I / C), the polar's limit
+    cl_max / 6 in the range NACA 0012 data give at Re ~ 1e5 (cl_max 0.8-1.6)."""
+    import math
+
+    doc = _run(tmp_path, SMALL_CASE_TOML.replace("150.0", "120.0"))
+    by = {c["name"]: c for c in doc["constraints"]}
+    rows = doc["best_stages_detail"]
+    rpm0 = rows[0]["rpm"]
+    omega = rpm0 * math.pi / 30
+    assert by["tip_mach"]["value"] == pytest.approx(omega * 0.30 / 340.294, rel=1e-4)
+    assert by["tip_mach"]["limit"] == 0.6 and by["tip_mach"]["ok"] and not by["tip_mach"]["active"]
+    thrust0 = rows[0]["weight_kg"] * 9.80665 / 4
+    ct_s = thrust0 / (1.225 * math.pi * 0.09 * (omega * 0.30) ** 2) / 0.07
+    assert by["blade_loading_ct_over_sigma"]["value"] == pytest.approx(ct_s, rel=1e-4)
+    polar = by["blade_loading_vs_polar_cl_max"]
+    cl_max = float(polar["source"].split("cl_max ")[1].split()[0])
+    assert 0.8 < cl_max < 1.6 and polar["limit"] == pytest.approx(cl_max / 6, rel=2e-3)
+    # no motor limits and no C-rate limit in this config: reported without a limit
+    for name in ("battery_current_per_motor_A", "motor_power_W", "pack_c_rate_per_h"):
+        assert by[name]["limit"] is None and by[name]["ok"] is None
+    c_rate = max(r["power_W"] / 22.2 / (r["capacity_mAh"] / 1000) for r in rows)
+    assert by["pack_c_rate_per_h"]["value"] == pytest.approx(c_rate, rel=1e-4)
+    cap = by["pack_capacity_min_mAh"]
+    assert cap["ok"] == (min(r["capacity_mAh"] for r in rows) >= cap["limit"])
+    assert "hover_throttle_max" not in by  # a constant-efficiency motor has no throttle
+    assert by["blade_aspect_ratio"]["value"] == pytest.approx(2 * 0.85 / (math.pi * 0.07), rel=1e-4)
+    line = [ln for ln in summary_table(doc).splitlines() if ln.startswith("limits")][0]
+    assert "checked" in line

@@ -198,6 +198,7 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
             for k, c in enumerate(counts[1:])
         },
         hover_at_takeoff=_hover_summary(cfg, models, r, bi),
+        constraints=_constraints(cfg, models, r, bi),
     )
     base["warnings"] = _design_warnings(cfg, models, r, bi, int(counts[0]))
     dl = base["hover_at_takeoff"]["disk_loading_N_m2"]
@@ -282,6 +283,194 @@ def frame_size_warning(n_rotors: int, radius_m: float, takeoff_mass_kg: float) -
         f"weigh about {frame_kg:.3g} kg, more than {FRAME_SHARE_LIMIT:.0%} of the take-off "
         "mass: check the units of the radius"
     )
+
+
+#: hover throttle window: ArduPilot's documentation gives the learnt hover throttle
+#: (MOT_THST_HOVER) as "usually between 0.2 and 0.6" (ArduPilot/ardupilot_wiki,
+#: copter/source/docs/ac_throttlemid.rst); above it the control margin is small, below it the
+#: motors are oversized
+HOVER_THROTTLE_WINDOW = (0.2, 0.6)
+#: a limit within this fraction of the value counts as active (binding)
+ACTIVE_REL = 0.01
+
+
+def _limit(name, value, limit, kind, source) -> dict:
+    """One physical limit of the best design: ``kind`` "max" (value <= limit holds) or "min";
+    ``active`` when the value is within 1 % of the limit or beyond it."""
+    if value is None or limit is None or not math.isfinite(limit):
+        return {
+            "name": name,
+            "value": _num(value) if value is not None else None,
+            "limit": None,
+            "kind": kind,
+            "ok": None,
+            "active": False,
+            "source": source,
+        }
+    ok = value <= limit if kind == "max" else value >= limit
+    near = abs(value - limit) <= ACTIVE_REL * abs(limit)
+    return {
+        "name": name,
+        "value": _num(value),
+        "limit": _num(limit),
+        "kind": kind,
+        "ok": bool(ok),
+        "active": bool(near or not ok),
+        "source": source,
+    }
+
+
+def _constraints(cfg, models, r, bi: int) -> list[dict]:
+    """The best design's physical limits, each with its value, limit and whether it holds and
+    binds (issue 14 item 4), over its stages (the first, heaviest, stage sets most):
+    tip Mach (``optimize.max_tip_mach``), blade loading C_T/sigma against the model's stall
+    flag and against the polar's own maximum lift (C_T/sigma = cl_mean / 6, blade-element
+    theory for a uniform lift coefficient: Leishman, Principles of Helicopter Aerodynamics,
+    2nd ed., ch. 3), the motor's current, power and thrust limits, the pack C-rate
+    (``losses.max_c_rate``), the pack capacities against the pack model's data, the hover
+    throttle (circuit motors) against :data:`HOVER_THROTTLE_WINDOW`, and the blade aspect ratio
+    (reported; no limit is cited)."""
+    if bi < 0:
+        return []
+    d = r["details"]
+    n = int(r["stage_counts"][bi])
+    thrust = np.asarray(d.thrust_N[0][:n], float)
+    rpm = np.asarray(d.rpm[0][:n], float)
+    p_elec = np.asarray(d.electrical_power_W[0][:n], float)
+    cap = np.asarray(d.capacity_mAh[0][:n], float)
+    rot = models.rotor
+    radius = float(rot.radius_m)
+    sigma = float(rot.solidity)
+    atm = models.atmosphere
+    rho, a_sound = float(atm.density_kg_m3), float(atm.speed_of_sound_m_s)
+    omega = rpm * math.pi / 30.0
+    area = math.pi * radius**2
+    ct_s = thrust / (rho * area * (omega * radius) ** 2) / sigma
+    volts = float(models.pack.nominal_voltage_V)
+    out = [
+        _limit(
+            "tip_mach",
+            float(np.max(omega * radius / a_sound)),
+            float(cfg.optimize.max_tip_mach),
+            "max",
+            "optimize.max_tip_mach",
+        ),
+        _limit(
+            "blade_loading_ct_over_sigma",
+            float(np.max(ct_s)),
+            float(models.vehicle.stall_ct_over_sigma),
+            "max",
+            "the model's stall flag (vehicle stall_ct_over_sigma)",
+        ),
+    ]
+    # the polar's own maximum lift at the Reynolds number of the 0.75 R station in hover
+    chord = sigma * math.pi * radius / float(rot.n_blades)
+    re75 = rho * 0.75 * float(omega[0]) * radius * chord / float(atm.viscosity_Pa_s)
+    pol = models.polar
+    cl = np.asarray(pol.cl, float)
+    row = int(
+        np.clip(
+            round((math.log10(re75) - float(pol.log10_re_min)) / float(pol.dlog10_re)),
+            0,
+            cl.shape[0] - 1,
+        )
+    )
+    alpha = -math.pi + np.arange(cl.shape[1]) * 2.0 * math.pi / cl.shape[1]
+    data = (alpha >= float(pol.alpha_data_lo_rad)) & (alpha <= float(pol.alpha_data_hi_rad))
+    data &= np.abs(alpha) <= math.radians(30.0)  # the attached-flow peak, not the post-stall
+    cl_max = float(np.max(cl[row][data])) if data.any() else None
+    out.append(
+        _limit(
+            "blade_loading_vs_polar_cl_max",
+            float(np.max(ct_s)),
+            None if cl_max is None else cl_max / 6.0,
+            "max",
+            f"polar cl_max {cl_max:.3g} at Re {re75:.3g} (0.75 R) / 6"
+            if cl_max is not None
+            else "polar",
+        )
+    )
+    motor = models.motor
+    th = r["takeoff_hover"]
+    k = max(bi, 0)
+    p_motor = float(th["motor_power_W"][k])  # the motor's input at take-off: the heaviest stage
+    out += [
+        _limit(
+            "battery_current_per_motor_A",
+            p_motor / volts,
+            float(motor.max_current_A),
+            "max",
+            "motor.max_current_A (P / V at the motor's input, as the model's limit flag)",
+        ),
+        _limit("motor_power_W", p_motor, float(motor.max_power_W), "max", "motor.max_power_W"),
+        _limit(
+            "motor_thrust_N",
+            float(np.max(thrust)),
+            float(motor.max_thrust_N),
+            "max",
+            "motor.max_thrust_N",
+        ),
+    ]
+    c_rate = (p_elec / volts) / np.where(cap > 0, cap / 1000.0, np.inf)
+    out.append(
+        _limit(
+            "pack_c_rate_per_h",
+            float(np.max(c_rate)),
+            float(models.losses.max_c_rate_per_h),
+            "max",
+            "losses.max_c_rate",
+        )
+    )
+    lo, hi = (float(x) for x in np.asarray(models.pack.capacity_range_mAh, float))
+    out.append(
+        _limit(
+            "pack_capacity_min_mAh",
+            float(np.min(cap)),
+            lo if lo > 0 else None,
+            "min",
+            "the pack model's data",
+        )
+    )
+    out.append(
+        _limit(
+            "pack_capacity_max_mAh",
+            float(np.max(cap)),
+            hi if math.isfinite(hi) and hi > 0 else None,
+            "max",
+            "the pack model's data",
+        )
+    )
+    throttle = float(th["motor_voltage_V"][k]) / volts
+    if math.isfinite(throttle):
+        out.append(
+            _limit(
+                "hover_throttle_max",
+                throttle,
+                HOVER_THROTTLE_WINDOW[1],
+                "max",
+                "ArduPilot's usual hover throttle, 0.2-0.6",
+            )
+        )
+        out.append(
+            _limit(
+                "hover_throttle_min",
+                throttle,
+                HOVER_THROTTLE_WINDOW[0],
+                "min",
+                "ArduPilot's usual hover throttle, 0.2-0.6",
+            )
+        )
+    aspect = float(rot.n_blades) * (1.0 - float(rot.root_cutout)) / (math.pi * sigma)
+    out.append(
+        _limit(
+            "blade_aspect_ratio",
+            aspect,
+            None,
+            "min",
+            "(1 - r0) R / mean chord; reported, no cited limit",
+        )
+    )
+    return out
 
 
 def _hover_summary(cfg, models, r, bi: int) -> dict:
@@ -647,6 +836,20 @@ def summary_table(doc, max_rows: int = 12) -> str:
                 else f"; packs {h['packs_specific_energy_Wh_kg']:.0f} Wh/kg "
                 f"({h['packs_usable_specific_energy_Wh_kg']:.0f} usable)"
             )
+        )
+    limits = doc.get("constraints") or []
+    if limits:
+        binding = [c for c in limits if c["active"]]
+        text = "; ".join(
+            f"{c['name']} {c['value']:.4g} vs {c['kind']} {c['limit']:.4g}"
+            + ("" if c["ok"] else " (violated)")
+            for c in binding
+        )
+        checked = sum(c["limit"] is not None for c in limits)
+        lines.append(
+            f"limits of the best design: {checked} checked, "
+            + (f"active: {text}" if binding else "none active")
+            + " (sweep.json: constraints)"
         )
     lines += [f"warning: {w}" for w in doc.get("warnings", [])]
     return "\n".join(lines)
