@@ -323,12 +323,15 @@ def test_a_ctrl_c_in_a_finaliser_or_callback_still_ends_with_130(where, monkeypa
         return 0
 
     monkeypatch.setattr(cli, "cmd_init", command)
+    # the handler the process had (Python's default, or SIG_IGN where the suite was started in
+    # the background by a shell without job control) must be the one put back
+    before = signal.getsignal(signal.SIGINT)
     assert cli.main(["init", "x.toml"]) == 130
     err = capsys.readouterr().err
     assert reached == ["after the callback"]
     assert "interrupted" in err and "Exception ignored" not in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+    assert signal.getsignal(signal.SIGINT) is before  # put back
 
 
 def test_an_interrupted_optimize_prints_the_exact_resume_command(
