@@ -118,15 +118,6 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _within(field, v: float) -> bool:
-    """``v`` finite and inside the schema field's [min, max] (open where the field says)."""
-    if not math.isfinite(v):
-        return False
-    if field.min is not None and not (v >= field.min if field.min_inclusive else v > field.min):
-        return False
-    return field.max is None or (v <= field.max if field.max_inclusive else v < field.max)
-
-
 def _fields(module) -> tuple:
     """A module's fields, in its own leaf order (the compiled program stays the same)."""
     import dataclasses
@@ -162,7 +153,7 @@ def cmd_rotor(args) -> int:
 
     from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus
     from stagedrone_jax.components.atmosphere import Atmosphere
-    from stagedrone_jax.io.builders import build_polar, build_rotor
+    from stagedrone_jax.io.builders import bemt_options, build_polar, build_rotor
     from stagedrone_jax.io.config import load_config
     from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
     from stagedrone_jax.io.polar_files import PolarExtendedWarning, load_polar
@@ -178,7 +169,7 @@ def cmd_rotor(args) -> int:
 
     for name, v in air.items():  # the [atmosphere] keys' own ranges (one source of truth)
         f = BY_SECTION["atmosphere"][name]
-        if v is not None and not _within(f, v):
+        if v is not None and not (math.isfinite(v) and f.in_range(v)):
             raise UserError(f"--{name.replace('_', '-')} = {v}: allowed {f.allowed_text()}")
     if args.polar_re is not None and not (math.isfinite(args.polar_re) and args.polar_re > 0):
         raise UserError(f"--polar-re = {args.polar_re}: must be finite and > 0")
@@ -193,13 +184,7 @@ def cmd_rotor(args) -> int:
                 )
             rotor = build_rotor(cfg)
             polar = build_polar(cfg)
-            tip_loss, hub_loss, swirl = cfg.rotor.tip_loss, cfg.rotor.hub_loss, cfg.rotor.swirl
-            model = {
-                "root": cfg.rotor.root,
-                "compressibility": cfg.rotor.compressibility,
-                "mach_drag_rise": cfg.rotor.mach_drag_rise,
-                "stall_delay": cfg.rotor.stall_delay,
-            }
+            opts = bemt_options(cfg)
             # the config's [atmosphere]
             base_air = {k: float(getattr(cfg.atmosphere, k)) for k in air}
         else:
@@ -217,8 +202,7 @@ def cmd_rotor(args) -> int:
                 polar = load_polar(args.polar, re=args.polar_re)
             except ValueError as exc:
                 raise UserError(str(exc)) from None
-            tip_loss, hub_loss, swirl = True, False, False
-            model = {"root": "bracket", "compressibility": False, "stall_delay": False}
+            opts = BemtOptions()  # the rotor model's defaults (the paper's)
             base_air = {k: float(getattr(Atmosphere(), k)) for k in air}  # ISA sea level
     extended = [w for w in polar_notices if issubclass(w.category, PolarExtendedWarning)]
     for w in extended[:3]:
@@ -228,12 +212,12 @@ def cmd_rotor(args) -> int:
     for w in polar_notices:
         if not issubclass(w.category, PolarExtendedWarning):
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    hub_loss = hub_loss if args.hub_loss is None else args.hub_loss
-    swirl = swirl if args.swirl is None else args.swirl
-    for name in ("root", "compressibility", "stall_delay"):  # an option given wins
-        if getattr(args, name) is not None:
-            model[name] = getattr(args, name)
-    opts = BemtOptions(tip_loss, hub_loss, swirl, **model)
+    given = {  # an option on the command line wins over the config
+        k: getattr(args, k)
+        for k in ("hub_loss", "swirl", "root", "compressibility", "stall_delay")
+        if getattr(args, k) is not None
+    }
+    opts = dataclasses.replace(opts, **given)
     air = {k: base_air[k] if v is None else v for k, v in air.items()}
     atm = Atmosphere(**{k: jnp.asarray(v, float) for k, v in air.items()})
     sound_m_s = air["speed_of_sound_m_s"]

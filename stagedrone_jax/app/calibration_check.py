@@ -25,7 +25,7 @@ import dataclasses
 from stagedrone_jax.app.case import MOTOR_EFFICIENCY_PEAK
 from stagedrone_jax.components.losses import REALISTIC as REALISTIC_LOSSES
 from stagedrone_jax.components.pack import paper_pack_model
-from stagedrone_jax.io.builders import build_losses, build_pack
+from stagedrone_jax.io.builders import build_losses, build_pack, constant_efficiency
 from stagedrone_jax.io.config import Config
 
 __all__ = [
@@ -81,18 +81,13 @@ PACK_FIXED_MASS_kg = float(paper_pack_model(6).c_kg)
 REALISTIC_CELL_SPECIFIC_ENERGY_Wh_kg = TB60_ENERGY_Wh / (TB60_MASS_kg - PACK_FIXED_MASS_kg)
 
 
-def _effective_efficiency(cfg: Config) -> float:
-    """The constant efficiency the motor model is built with (io.builders.build_motor)."""
-    return min(float(cfg.motor.efficiency) * float(cfg.motor.efficiency_scale), 1.0)
-
-
 def efficiency_flag(cfg: Config) -> str | None:
     """A one-line Markdown flag when ``cfg``'s constant motor efficiency is above the physical
     range (:data:`MOTOR_EFFICIENCY_PEAK`); None when it is inside (or the motor is not a constant
     efficiency)."""
     if cfg.motor.model != "constant":
         return None
-    eta = _effective_efficiency(cfg)
+    eta = constant_efficiency(cfg.motor)
     if eta <= MOTOR_EFFICIENCY_PEAK:
         return None
     return (
@@ -112,8 +107,9 @@ def efficiency_range_text(cfg: Config) -> str:
         return flag
     if cfg.motor.model != "constant":
         return f"Motor model {cfg.motor.model!r}: no calibrated constant efficiency."
+    eta = constant_efficiency(cfg.motor)
     return (
-        f"Calibrated motor.efficiency = {_effective_efficiency(cfg):g}: inside the physical range "
+        f"Calibrated motor.efficiency = {eta:g}: inside the physical range "
         f"(<= {MOTOR_EFFICIENCY_PEAK:g}, the best peak efficiency of the 21 KDE drone motors of "
         "data/catalogues/kde_cwru)."
     )

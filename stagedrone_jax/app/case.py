@@ -129,14 +129,13 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
     target_h = (mission.target_endurance_min or 0.0) / 60.0
     plot = [s for s in mission.plot_stages if 1 <= s <= mission.max_stages] or [1]
     r = to_numpy(
-        evaluate_sweep(
+        stored_sweep(
             models,
             target_h,
             np.asarray(plot),
             mode=mission.mode,
             max_stages=mission.max_stages,
             sizing=mission.sizing if mission.mode == "target" else "fixed_takeoff",
-            runner=program_cache.call,
         )
     )
     status = r["status"].astype(int)
@@ -237,6 +236,12 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
     return base
 
 
+def stored_sweep(models, target_h, plot_counts, **kwargs):
+    """:func:`~stagedrone_jax.analyses.case.evaluate_sweep` through the traced programs kept on
+    disk (:mod:`stagedrone_jax.io.program_cache`): how every sweep of the commands runs."""
+    return evaluate_sweep(models, target_h, plot_counts, runner=program_cache.call, **kwargs)
+
+
 #: what each rotor notice bit means, as a warning
 _ROTOR_NOTICES = {
     RotorStatus.RE_BELOW_TABLE: "Reynolds number below the table (clamped to its lowest Re)",
@@ -294,28 +299,30 @@ HOVER_THROTTLE_WINDOW = (0.2, 0.6)
 ACTIVE_REL = 0.01
 
 
+def _tip_mach(rpm, radius_m: float, sound_m_s: float):
+    """Blade tip Mach number at ``rpm`` (scalars or numpy arrays)."""
+    return rpm * math.pi / 30.0 * radius_m / sound_m_s
+
+
+def _figure_of_merit(thrust_N: float, shaft_W: float, rho: float, area_m2: float) -> float:
+    """Ideal induced power T^1.5 / sqrt(2 rho A) over the shaft power (momentum theory)."""
+    return thrust_N**1.5 / math.sqrt(2.0 * rho * area_m2) / shaft_W
+
+
 def _limit(name, value, limit, kind, source) -> dict:
     """One physical limit of the best design: ``kind`` "max" (value <= limit holds) or "min";
-    ``active`` when the value is within 1 % of the limit or beyond it."""
-    if value is None or limit is None or not math.isfinite(limit):
-        return {
-            "name": name,
-            "value": _num(value) if value is not None else None,
-            "limit": None,
-            "kind": kind,
-            "ok": None,
-            "active": False,
-            "source": source,
-        }
-    ok = value <= limit if kind == "max" else value >= limit
-    near = abs(value - limit) <= ACTIVE_REL * abs(limit)
+    ``active`` when the value is within 1 % of the limit or beyond it. Without a value or a
+    finite limit: reported, neither holding nor binding (``ok`` None)."""
+    known = value is not None and limit is not None and math.isfinite(limit)
+    ok = (value <= limit if kind == "max" else value >= limit) if known else None
+    near = known and abs(value - limit) <= ACTIVE_REL * abs(limit)
     return {
         "name": name,
-        "value": _num(value),
-        "limit": _num(limit),
+        "value": None if value is None else _num(value),
+        "limit": _num(limit) if known else None,
         "kind": kind,
-        "ok": bool(ok),
-        "active": bool(near or not ok),
+        "ok": None if ok is None else bool(ok),
+        "active": bool(near or ok is False),
         "source": source,
     }
 
@@ -350,7 +357,7 @@ def _constraints(cfg, models, r, bi: int) -> list[dict]:
     out = [
         _limit(
             "tip_mach",
-            float(np.max(omega * radius / a_sound)),
+            float(np.max(_tip_mach(rpm, radius, a_sound))),
             float(cfg.optimize.max_tip_mach),
             "max",
             "optimize.max_tip_mach",
@@ -442,24 +449,17 @@ def _constraints(cfg, models, r, bi: int) -> list[dict]:
     )
     throttle = float(th["motor_voltage_V"][k]) / volts
     if math.isfinite(throttle):
-        out.append(
-            _limit(
-                "hover_throttle_max",
-                throttle,
-                HOVER_THROTTLE_WINDOW[1],
-                "max",
-                "ArduPilot's usual hover throttle, 0.2-0.6",
+        t_lo, t_hi = HOVER_THROTTLE_WINDOW
+        for kind, limit in (("max", t_hi), ("min", t_lo)):
+            out.append(
+                _limit(
+                    f"hover_throttle_{kind}",
+                    throttle,
+                    limit,
+                    kind,
+                    f"ArduPilot's usual hover throttle, {t_lo:g}-{t_hi:g}",
+                )
             )
-        )
-        out.append(
-            _limit(
-                "hover_throttle_min",
-                throttle,
-                HOVER_THROTTLE_WINDOW[0],
-                "min",
-                "ArduPilot's usual hover throttle, 0.2-0.6",
-            )
-        )
     aspect = float(rot.n_blades) * (1.0 - float(rot.root_cutout)) / (math.pi * sigma)
     out.append(
         _limit(
@@ -494,12 +494,8 @@ def _hover_summary(cfg, models, r, bi: int) -> dict:
         "rpm": _num(rpm),
         "ct_over_sigma": _num(r["hover_ct_over_sigma"]),
         "disk_loading_N_m2": _num(thrust / area),
-        "tip_mach": _num(
-            rpm * 2.0 * math.pi / 60.0 * radius / float(models.atmosphere.speed_of_sound_m_s)
-        ),
-        "figure_of_merit": _num(thrust**1.5 / math.sqrt(2.0 * rho * area) / shaft)
-        if shaft > 0
-        else None,
+        "tip_mach": _num(_tip_mach(rpm, radius, float(models.atmosphere.speed_of_sound_m_s))),
+        "figure_of_merit": _num(_figure_of_merit(thrust, shaft, rho, area)) if shaft > 0 else None,
     }
     th = r["takeoff_hover"]
     k = max(bi, 0)
@@ -570,10 +566,8 @@ def _takeoff_hover_columns(cfg, models, r, takeoff_kg) -> dict[str, list]:
         thrust = w * G0 / n_rot if ok else 0.0
         vals = {
             "hover_rpm": rpm,
-            "hover_tip_mach": rpm * math.pi / 30.0 * radius / a_sound,
-            "hover_figure_of_merit": thrust**1.5 / math.sqrt(2.0 * rho * area) / shaft
-            if ok
-            else None,
+            "hover_tip_mach": _tip_mach(rpm, radius, a_sound),
+            "hover_figure_of_merit": _figure_of_merit(thrust, shaft, rho, area) if ok else None,
             "hover_shaft_power_per_rotor_W": shaft,
             "hover_motor_power_per_rotor_W": p_m,
             "hover_motor_W_per_kg": n_rot * p_m / w if ok else None,

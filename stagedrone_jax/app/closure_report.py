@@ -9,8 +9,8 @@ import jax
 import numpy as np
 
 from stagedrone_jax._resources import CONFIGS_DIR, PAPER_CASES
-from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy
-from stagedrone_jax.io import program_cache
+from stagedrone_jax.analyses.case import to_numpy
+from stagedrone_jax.app.case import stored_sweep
 from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import load_config
 from stagedrone_jax.io.motor_tables import current_fit_power_table
@@ -34,14 +34,13 @@ def _best(models, target_h, max_stages, sizing, plot_counts=(1,)):
     # the case's own plot counts: the fixed-take-off call is then the program the case's sweep
     # compiled already (same shapes), served by the compilation cache
     r = to_numpy(
-        evaluate_sweep(
+        stored_sweep(
             models,
             target_h,
             np.asarray(plot_counts),
             mode="target",
             max_stages=max_stages,
             sizing=sizing,
-            runner=program_cache.call,
         )
     )
     bi = int(r["best_index"])

@@ -10,9 +10,9 @@ import equinox as eqx
 import numpy as np
 
 from stagedrone_jax._resources import CONFIGS_DIR, PAPER_CASES
-from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy
+from stagedrone_jax.analyses.case import to_numpy
+from stagedrone_jax.app.case import stored_sweep
 from stagedrone_jax.components.losses import REALISTIC, REALISTIC_SOURCES, Losses
-from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import load_config
 
@@ -23,13 +23,12 @@ def _case_summary(models, cfg, max_stages):
     m = cfg.mission
     target_h = (m.target_endurance_min or 0.0) / 60.0
     r = to_numpy(
-        evaluate_sweep(
+        stored_sweep(
             models,
             target_h,
             np.asarray([1]),
             mode=m.mode,
             max_stages=max_stages,
-            runner=program_cache.call,
         )
     )
     bi = int(r["best_index"])
@@ -46,13 +45,12 @@ def _case_summary(models, cfg, max_stages):
     out["emax"] = None
     if m.mode == "target":  # also: the longest endurance the budget buys, and at which I
         r = to_numpy(
-            evaluate_sweep(
+            stored_sweep(
                 models,
                 0.0,
                 np.asarray([1]),
                 mode="max_endurance",
                 max_stages=max_stages,
-                runner=program_cache.call,
             )
         )
         bi = int(r["best_index"])

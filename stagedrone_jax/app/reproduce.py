@@ -33,6 +33,7 @@ import json
 import pathlib
 import sys
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 from tqdm import tqdm
@@ -52,6 +53,7 @@ from stagedrone_jax.app.calibration_check import (
     single_pack_energy_Wh,
 )
 from stagedrone_jax.app.case import run_case, write_sweep_outputs
+from stagedrone_jax.io.builders import constant_efficiency
 from stagedrone_jax.io.config import load_config
 from stagedrone_jax.io.motor_tables import MN7005_POWER_TABLE
 from stagedrone_jax.io.serialize import dumps_json
@@ -191,7 +193,21 @@ TABLE_HEAD = ["| quantity | paper | ours | gap | goal |", "|---|---|---|---|---|
 BY_CONSTRUCTION = "**= paper by construction**"
 """The goal-column label of a row whose "ours" equals the paper because a calibrated or derived
 input was chosen to make it so (a calibration target, not a prediction)."""
-P_SINGLE_M300 = 28.8  # the paper's single-battery endurance of the M300 with payload [min]
+
+
+class _M300Paper(NamedTuple):
+    label: str
+    single_min: float  # single-battery endurance [min]
+    stages: int  # the optimum stage count
+    best_min: float  # endurance at the optimum [min]
+    gain_pct: float  # improvement over the single battery [%]
+
+
+#: the paper's M300 figures (Kim & Son 2025, sec. 3.3), per case
+M300_PAPER = {
+    "m300_payload": _M300Paper("payload", 28.8, 2, 32.4, 12.5),
+    "m300_no_payload": _M300Paper("no payload", 48.0, 3, 56.0, 16.7),
+}
 
 
 def _config(name: str):
@@ -363,38 +379,39 @@ def _section_heavy(name, paper_mass, paper_stages, gain):
 
 def _section_m300(docs, reruns=None) -> list[str]:
     dp, dn = docs["m300_payload"], docs["m300_no_payload"]
+    pp, pn = M300_PAPER["m300_payload"], M300_PAPER["m300_no_payload"]
     md = [
         "## DJI M300 RTK (sec. 3.3), 2.7 kg of batteries, max-endurance mode",
         "",
         *TABLE_HEAD,
         _row(
             "payload: single-battery endurance [min]",
-            28.8,
+            pp.single_min,
             dp["single_battery"]["endurance_min"],
             f"{BY_CONSTRUCTION} (motor efficiency calibrated to it)",
         ),
-        _row("payload: best stage count", 2, dp["best"]["stages"], ""),
-        _row("payload: best endurance [min]", 32.4, dp["best"]["endurance_min"], ""),
-        _row("payload: improvement [%]", 12.5, dp["improvement_pct"], ""),
+        _row("payload: best stage count", pp.stages, dp["best"]["stages"], ""),
+        _row("payload: best endurance [min]", pp.best_min, dp["best"]["endurance_min"], ""),
+        _row("payload: improvement [%]", pp.gain_pct, dp["improvement_pct"], ""),
         _row(
             "no payload: single-battery endurance [min]",
-            48.0,
+            pn.single_min,
             dn["single_battery"]["endurance_min"],
             "prediction (same motor calibration)",
         ),
-        _row("no payload: best stage count", 3, dn["best"]["stages"], ""),
-        _row("no payload: best endurance [min]", 56.0, dn["best"]["endurance_min"], ""),
-        _row("no payload: improvement [%]", 16.7, dn["improvement_pct"], ""),
+        _row("no payload: best stage count", pn.stages, dn["best"]["stages"], ""),
+        _row("no payload: best endurance [min]", pn.best_min, dn["best"]["endurance_min"], ""),
+        _row("no payload: improvement [%]", pn.gain_pct, dn["improvement_pct"], ""),
         _row(
-            "payload: endurance at 2 stages [min]",
-            32.4,
-            _at(dp["endurance_min"], 1),
+            f"payload: endurance at {pp.stages} stages [min]",
+            pp.best_min,
+            _at(dp["endurance_min"], pp.stages - 1),
             "paper's optimum",
         ),
         _row(
-            "no payload: endurance at 3 stages [min]",
-            56.0,
-            _at(dn["endurance_min"], 2),
+            f"no payload: endurance at {pn.stages} stages [min]",
+            pn.best_min,
+            _at(dn["endurance_min"], pn.stages - 1),
             "paper's optimum",
         ),
         _row("payload: stage counts within 2 % of our best", None, _near_best(dp, 0.02), ""),
@@ -418,13 +435,13 @@ def _section_m300(docs, reruns=None) -> list[str]:
     e_paper = single_pack_energy_Wh(cfg, dp["inputs"]["battery_budget_kg"])
     flag = efficiency_flag(cfg)
     budget = dp["inputs"]["battery_budget_kg"]
-    eta = float(cfg.motor.efficiency)
+    eta = constant_efficiency(cfg.motor)
     single_cal = dp["single_battery"]["endurance_min"] or 0.0
     if flag is not None:
         md += [
             flag + f" Here it closes the gap between our model at a physical efficiency "
             f"({REALISTIC_MOTOR_EFFICIENCY:g}: {single_cal * REALISTIC_MOTOR_EFFICIENCY / eta:.1f}"
-            f" min) and the paper's {P_SINGLE_M300:g} min on the paper's W6 pack fit, whose "
+            f" min) and the paper's {pp.single_min:g} min on the paper's W6 pack fit, whose "
             f"packs are weak: one {budget:g} kg pack stores {e_paper:.0f} Wh under W6, where two "
             f"DJI TB60 packs of the same {2 * TB60_MASS_kg:g} kg store {2 * TB60_ENERGY_Wh:.0f} "
             f"Wh ({TB60_SOURCE}). The rerun below puts both inputs at physical values.",
@@ -450,12 +467,8 @@ def _m300_realistic(docs, reruns, e_paper_Wh) -> list[str]:
         return []
     budget = docs[runs[0][0]]["inputs"]["battery_budget_kg"]
     cfg = _config(runs[0][0])
-    eta_cal = float(cfg.motor.efficiency)
+    eta_cal = constant_efficiency(cfg.motor)
     e_real = single_pack_energy_Wh(realistic_config(cfg), budget)
-    paper = {
-        "m300_payload": ("payload", 28.8, 2, 32.4, 12.5),
-        "m300_no_payload": ("no payload", 48.0, 3, 56.0, 16.7),
-    }
     md = [
         "### The M300 cases rerun on realistic inputs",
         "",
@@ -477,7 +490,7 @@ def _m300_realistic(docs, reruns, e_paper_Wh) -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     for name, d, r in runs:
-        label, p_single, p_stages, p_best, p_gain = paper[name]
+        label, p_single, p_stages, p_best, p_gain = M300_PAPER[name]
         md += [
             _row3(
                 f"{label}: single-battery endurance [min]",
@@ -507,9 +520,10 @@ def _m300_realistic(docs, reruns, e_paper_Wh) -> list[str]:
     if cal and real:
         f_energy = e_real / e_paper_Wh
         f_eta = REALISTIC_MOTOR_EFFICIENCY / eta_cal
-        p_single = paper[name][1]
+        p_single = M300_PAPER[name].single_min
         md += [
-            f"What the calibration absorbed ({paper[name][0]}). At one hover power, endurance is "
+            f"What the calibration absorbed ({M300_PAPER[name].label}). At one hover power, "
+            "endurance is "
             "energy x efficiency / shaft power, so the rerun's single battery is the calibrated "
             f"one x {f_energy:.3f} (pack energy {e_real:.0f} / {e_paper_Wh:.0f} Wh) x "
             f"{f_eta:.3f} (efficiency {REALISTIC_MOTOR_EFFICIENCY:g} / {eta_cal:g}) = "
@@ -525,14 +539,15 @@ def _m300_realistic(docs, reruns, e_paper_Wh) -> list[str]:
         ]
     if "m300_no_payload" in reruns:
         rn = reruns["m300_no_payload"]["single_battery"]["endurance_min"]
+        p_no = M300_PAPER["m300_no_payload"].single_min
         if rn:
             md += [
                 f"Without payload the realistic single battery flies {rn:.1f} min against DJI's "
                 f"published {M300_MAX_FLIGHT_TIME_MIN:g} min maximum flight time of the M300 RTK "
                 f"with two TB60 ({(rn / M300_MAX_FLIGHT_TIME_MIN - 1) * 100:+.0f} %; like the "
                 "paper, the rerun flies every pack to empty, with no reserve and no ESC, "
-                "avionics or voltage-drop losses beyond the 0.85); the paper's own 48 min, on "
-                f"its W6 packs, is {(48.0 / M300_MAX_FLIGHT_TIME_MIN - 1) * 100:+.0f} % against "
+                f"avionics or voltage-drop losses beyond the 0.85); the paper's own {p_no:g} min, "
+                f"on its W6 packs, is {(p_no / M300_MAX_FLIGHT_TIME_MIN - 1) * 100:+.0f} % against "
                 "DJI's figure.",
                 "",
             ]

@@ -11,7 +11,7 @@ import equinox as eqx
 import numpy as np
 
 from stagedrone_jax._resources import CONFIGS_DIR, PAPER_CASES
-from stagedrone_jax.analyses.case import evaluate_sweep, to_numpy
+from stagedrone_jax.analyses.case import to_numpy
 from stagedrone_jax.analyses.uncertainty import (
     DEFAULT_SPREADS,
     SENSITIVITY_INPUTS,
@@ -19,8 +19,8 @@ from stagedrone_jax.analyses.uncertainty import (
     monte_carlo,
     rank_by_magnitude,
 )
+from stagedrone_jax.app.case import stored_sweep
 from stagedrone_jax.app.plots import plot_uncertainty
-from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models, design_from_config
 from stagedrone_jax.io.config import load_config
 from stagedrone_jax.system.models import Models
@@ -40,13 +40,12 @@ def sensitivities(cfg, models: Models | None = None, *, max_stages: int | None =
     n_max = max_stages or mission.max_stages
     target_h = (mission.target_endurance_min or 0.0) / 60.0
     r = to_numpy(
-        evaluate_sweep(
+        stored_sweep(
             models,
             target_h,
             np.asarray([1]),
             mode=mode,
             max_stages=n_max,
-            runner=program_cache.call,
         )
     )
     bi = int(r["best_index"])
@@ -116,13 +115,12 @@ def uncertainty_report_markdown(
         n = max_stages or mission.max_stages
         target_h = (mission.target_endurance_min or 0.0) / 60.0
         r = to_numpy(
-            evaluate_sweep(
+            stored_sweep(
                 models,
                 target_h,
                 np.asarray([1]),
                 mode=mission.mode,
                 max_stages=n,
-                runner=program_cache.call,
             )
         )
         bi = int(r["best_index"])

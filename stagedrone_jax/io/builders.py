@@ -72,6 +72,12 @@ def build_polar(cfg: Config) -> Polar:
     return polar
 
 
+def constant_efficiency(motor) -> float:
+    """The constant efficiency a ``[motor]`` section asks for: ``efficiency x
+    efficiency_scale``, at most 1 (the value :func:`build_motor` builds the model with)."""
+    return min(motor.efficiency * motor.efficiency_scale, 1.0)
+
+
 def build_motor(cfg: Config) -> motor_mod.Motor:
     m = cfg.motor
     limits = {
@@ -85,7 +91,7 @@ def build_motor(cfg: Config) -> motor_mod.Motor:
     }
     scale = m.efficiency_scale
     if m.model == "constant":
-        return motor_mod.EfficiencyTable.constant(min(m.efficiency * scale, 1.0), **limits)
+        return motor_mod.EfficiencyTable.constant(constant_efficiency(m), **limits)
     if m.model == "circuit":
         return motor_mod.CircuitMotor(
             kv_rpm_per_V=m.kv_rpm_per_V,

@@ -27,6 +27,7 @@ import numpy as np
 from stagedrone_jax._resources import DATA_DIR
 from stagedrone_jax.components.scaling import NACA4_AREA_COEFF
 from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
+from stagedrone_jax.io.text_files import csv_rows, read_csv_text
 
 __all__ = [
     "CATALOGUE_DIR",
@@ -126,20 +127,10 @@ class PropellerMassCatalogue:
 
 
 def _read_rows(path: pathlib.Path, delimiter: str, what: str):
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        raise CatalogueFileError(f"{path}: cannot read {what} ({e})") from e
-    lines = text.splitlines()
+    lines = read_csv_text(path, CatalogueFileError, what).splitlines()
     if not lines or not lines[0].strip():
         raise CatalogueFileError(f"{path}:1: empty {what} (expected a header line)")
-    reader = csv.reader(lines, delimiter=delimiter)
-    try:
-        rows = list(reader)
-    except csv.Error as e:  # e.g. a field longer than the csv module's limit
-        raise CatalogueFileError(
-            f"{path}:{reader.line_num}: not a readable CSV row ({e})"
-        ) from None
+    rows = csv_rows(lines, path, CatalogueFileError, delimiter)
     return [h.strip() for h in rows[0]], [(i + 2, r) for i, r in enumerate(rows[1:]) if any(r)]
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from stagedrone_jax._resources import DATA_DIR
 from stagedrone_jax.components.motor import EfficiencyTable, PowerTable
-from stagedrone_jax.io.text_files import read_csv_text
+from stagedrone_jax.io.text_files import csv_rows, read_csv_text
 from stagedrone_jax.numerics.units import G0
 
 __all__ = [
@@ -46,11 +46,7 @@ def _read_table(path, value_cols: dict[str, float], what: str):
     """Read (thrust_N, value) columns; ``value_cols`` maps accepted names to a scale factor."""
     path = pathlib.Path(path)
     text = read_csv_text(path, MotorTableError, what)
-    reader = csv.reader(text.splitlines())
-    try:
-        rows = list(reader)
-    except csv.Error as e:  # e.g. a field longer than the csv module's limit
-        raise MotorTableError(f"{path}:{reader.line_num}: not a readable CSV row ({e})") from None
+    rows = csv_rows(text.splitlines(), path, MotorTableError)
     if not rows:
         raise MotorTableError(f"{path}:1: empty {what} (expected a header line)")
     header = [h.strip() for h in rows[0]]

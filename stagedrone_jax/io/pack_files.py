@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -20,7 +19,7 @@ import numpy as np
 from stagedrone_jax._resources import DATA_DIR
 from stagedrone_jax.analyses.pack_fit import Catalogue, CatalogueFit, fit_packs, paper_vs_packs
 from stagedrone_jax.components.pack import CELL_VOLTAGE_V, CHEMISTRIES, PackMassModel
-from stagedrone_jax.io.text_files import read_csv_text
+from stagedrone_jax.io.text_files import csv_rows, read_csv_text
 from stagedrone_jax.io.writer import atomic_write_text
 
 __all__ = [
@@ -81,11 +80,7 @@ def read_catalogue(csv_path) -> Catalogue:
     if not lines or not lines[0].strip():
         raise CatalogueError(f"{path}:1: empty battery catalogue (expected a header line)")
     delim = ";" if lines[0].count(";") >= lines[0].count(",") and ";" in lines[0] else ","
-    reader = csv.reader(lines, delimiter=delim)
-    try:
-        rows = list(reader)
-    except csv.Error as e:  # e.g. a field longer than the csv module's limit
-        raise CatalogueError(f"{path}:{reader.line_num}: not a readable CSV row ({e})") from None
+    rows = csv_rows(lines, path, CatalogueError, delim)
     header = [h.strip() for h in rows[0]]
     lower = [h.lower() for h in header]
 

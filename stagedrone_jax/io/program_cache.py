@@ -28,14 +28,13 @@ the program, with no pickle.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import hashlib
 import json
-import os
 import pathlib
 import sys
-import tempfile
+
+from stagedrone_jax.io.writer import atomic_write_bytes
 
 __all__ = ["call", "folder", "set_folder"]
 
@@ -161,20 +160,8 @@ def _load(path: pathlib.Path, n_in: int):
 def _store(path: pathlib.Path, exported, paths) -> None:
     body = bytes(exported.serialize())
     meta = {"out_paths": [list(p) for p in paths], "sha256": hashlib.sha256(body).hexdigest()}
-    data = _MAGIC + json.dumps(meta).encode() + b"\n" + body
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".prog")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)  # another run may have written the same key: same content
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    # atomic: another run may write the same key at the same time (the same content)
+    atomic_write_bytes(path, _MAGIC + json.dumps(meta).encode() + b"\n" + body)
 
 
 _JITTED: dict = {}  # (fn, constants digest, static names) -> jax.jit of fn with the constants
@@ -246,7 +233,7 @@ def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
     paths = list(paths_box)
     try:
         _store(path, exported, paths)
-    except (OSError, ImportError, ValueError) as exc:  # ImportError: no flatbuffers
+    except (ImportError, ValueError) as exc:  # no flatbuffers; OutputError (a ValueError)
         _notice(f"a traced program could not be stored ({exc}); the next run traces again")
     jitted = jax.jit(exported.call)
     _LOADED[key] = (jitted, paths)

@@ -1,10 +1,11 @@
-"""Reading a CSV data file's text: one place for the errors every reader gives."""
+"""Reading a CSV data file: one place for the errors every reader gives."""
 
 from __future__ import annotations
 
+import csv
 import pathlib
 
-__all__ = ["read_csv_text"]
+__all__ = ["csv_rows", "read_csv_text"]
 
 
 def read_csv_text(path: pathlib.Path, error: type[Exception], what: str) -> str:
@@ -21,3 +22,13 @@ def read_csv_text(path: pathlib.Path, error: type[Exception], what: str) -> str:
             f"{path}:{line}: not UTF-8 text ({e.reason} at byte {e.start}); a {what} is a CSV "
             "text file"
         ) from None
+
+
+def csv_rows(lines, path: pathlib.Path, error: type[Exception], delimiter: str = ",") -> list:
+    """The CSV rows of ``lines`` (from ``path``), or ``error`` naming the file and the line of a
+    row the csv module cannot read (e.g. a field longer than its limit)."""
+    reader = csv.reader(lines, delimiter=delimiter)
+    try:
+        return list(reader)
+    except csv.Error as e:
+        raise error(f"{path}:{reader.line_num}: not a readable CSV row ({e})") from None

@@ -93,11 +93,8 @@ def _convert_scalar(f: Field, etype: str, raw: Any, label: str) -> tuple[Any, st
     if isinstance(value, float) and not math.isfinite(value):
         kind = "NaN" if math.isnan(value) else "infinity"
         return None, f"{shown}: {kind} is not allowed; expected a finite number in {allowed}"
-    if etype in ("float", "int"):
-        lo_bad = f.min is not None and (value < f.min or (value == f.min and not f.min_inclusive))
-        hi_bad = f.max is not None and (value > f.max or (value == f.max and not f.max_inclusive))
-        if lo_bad or hi_bad:
-            return None, f"{shown} is out of range: allowed {allowed}"
+    if etype in ("float", "int") and not f.in_range(value):
+        return None, f"{shown} is out of range: allowed {allowed}"
     if f.choices is not None and value not in f.choices:
         hint = suggest(value, f.choices)
         return None, f"{shown} is not allowed: expected {allowed}{hint}"

@@ -89,6 +89,16 @@ class Field:
         """True when the key must always be present."""
         return self.default is REQUIRED
 
+    def in_range(self, value: float) -> bool:
+        """``value`` inside [min, max] (open where the field says; no bound: no limit)."""
+        lo_bad = self.min is not None and (
+            value < self.min or (value == self.min and not self.min_inclusive)
+        )
+        hi_bad = self.max is not None and (
+            value > self.max or (value == self.max and not self.max_inclusive)
+        )
+        return not (lo_bad or hi_bad)
+
     def allowed_text(self, element: bool = False) -> str:
         """Human-readable allowed values, e.g. ``(0.01, 10] m`` or ``one of 'a', 'b'``.
 
