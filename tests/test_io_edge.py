@@ -558,3 +558,70 @@ def test_control_characters_in_paths_and_names_survive_the_toml_round_trip(tmp_p
     assert again.rotor.airfoil == cfg.rotor.airfoil == str(odd / "p.txt")
     assert again.case.name == cfg.case.name == 'quad\nwith "quotes" and \\ backslash'
     assert config_to_toml(again).split("\n", 1)[1] == written.split("\n", 1)[1]
+
+
+#: a small optimize case: a few checkpoints, both phases (allocation only, then co-design)
+OPTIMIZE_TOML = SMALL + (
+    "\n[optimize]\nmax_stages = 3\nn_starts = 2\nn_steps = 30\ncheckpoint_every = 5\n"
+    "grid_points = 3\n"
+)
+OPTIMIZE_OUTPUTS = ("optimize.json", "optimized.toml", "convergence.png", "manifest.json")
+
+
+def _optimize_proc(cfg, out, *extra):
+    argv = [sys.executable, "-c", READY_DRIVER, "optimize", str(cfg), "--out", str(out)]
+    return subprocess.Popen(
+        [*argv, "--no-progress", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+@pytest.mark.slow  # six optimize runs in fresh processes: about 2 minutes idle
+def test_sigint_at_random_moments_of_optimize_resumes_byte_identically(tmp_path):
+    """Issue 17 done-when: Ctrl-C at a random moment (imports, compilation, grid search, a chunk
+    of steps, a checkpoint write, the outputs) ends in exit 130, and the printed command
+    finishes the run with every output byte-identical to an uninterrupted run's."""
+    import random
+    import shlex
+
+    cfg = tmp_path / "opt.toml"
+    cfg.write_text(OPTIMIZE_TOML)
+    ref = tmp_path / "ref"
+    t0 = time.monotonic()
+    proc = _optimize_proc(cfg, ref)
+    assert proc.stderr.readline().strip() == "ready"
+    _, err = proc.communicate(timeout=600)
+    wall_s = time.monotonic() - t0
+    assert proc.returncode == 0, err
+    rng = random.Random(20261217)  # fixed: a failure can be rerun; the moments still spread
+    delays = sorted(rng.uniform(0.05, 0.95) * wall_s for _ in range(3))
+    interrupted = 0
+    for i, delay_s in enumerate(delays):
+        out = tmp_path / f"run{i}"
+        proc = _optimize_proc(cfg, out)
+        assert proc.stderr.readline().strip() == "ready"
+        time.sleep(delay_s)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=600)
+        if proc.returncode == 0:  # finished before the signal: nothing to resume
+            continue
+        interrupted += 1
+        assert proc.returncode == 130, (delay_s, err)
+        assert "Traceback" not in err and "Exception ignored" not in err, err
+        assert not (out / "manifest.json").exists()  # an interrupted set makes no claim
+        line = [ln for ln in err.splitlines() if "continue with: " in ln]
+        assert len(line) == 1, err
+        resume = shlex.split(line[0].split("continue with: ", 1)[1])
+        assert resume[:2] == ["stagedrone", "optimize"] and "--resume" in resume
+        again = subprocess.run(
+            [sys.executable, "-c", READY_DRIVER, *resume[1:]],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert again.returncode == 0, (delay_s, again.stderr)
+        for name in OPTIMIZE_OUTPUTS:
+            assert (out / name).read_bytes() == (ref / name).read_bytes(), (delay_s, name)
+    assert interrupted >= 2, delays  # the moments fall inside the run, not after it

@@ -71,3 +71,40 @@ def test_citation_names_the_paper_and_the_version():
     assert re.search(r"^cff-version:\s*1\.2\.0\s*$", text, re.MULTILINE)
     version = re.search(r"^version:\s*(\S+)\s*$", text, re.MULTILINE)
     assert version is not None and version.group(1).strip("'\"") == _metadata_version()
+
+
+def _requirements() -> dict[str, str]:
+    """{name: specifier} of pyproject's dependencies and test extras (markers ignored)."""
+    from packaging.requirements import Requirement
+
+    pyproject = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+    reqs = [
+        *pyproject["project"]["dependencies"],
+        *pyproject["project"]["optional-dependencies"]["test"],
+    ]
+    return {Requirement(r).name.lower(): Requirement(r).specifier for r in reqs}
+
+
+def test_tested_versions_satisfy_the_declared_ranges():
+    """constraints/tested.txt (the environment the suite ran in) lies inside pyproject's ranges,
+    and pins every direct dependency: a range that excluded the tested JAX, or a dependency
+    added without its tested version, fails here."""
+    pins = {}
+    for line in (REPO / "constraints" / "tested.txt").read_text(encoding="utf-8").splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            name, version = line.split("==")
+            pins[name.strip().lower()] = version.strip()
+    reqs = _requirements()
+    assert set(reqs) <= set(pins), sorted(set(reqs) - set(pins))
+    outside = {n: (pins[n], str(s)) for n, s in reqs.items() if pins[n] not in s}
+    assert not outside, outside
+
+
+def test_jax_has_an_upper_bound_that_admits_the_installed_release():
+    """JAX 0.x minors break APIs: the range stops at an untested minor and admits the release
+    the suite runs on."""
+    spec = _requirements()["jax"]
+    assert any(s.operator == "<" for s in spec), str(spec)
+    assert importlib.metadata.version("jax") in spec
+    assert "99.0" not in spec
