@@ -1,7 +1,8 @@
 """Parts sized for the maximum take-off mass (stagedrone_jax.system.parts).
 
 The rules are checked against their own definitions computed independently here (the motor's
-peak torque is the rotor's full-thrust torque from a separate BEMT call, Kv V = rpm x margin,
+peak torque is the rotor's full-thrust torque from a separate BEMT call, the winding closes the
+DC circuit at full throttle,
 the ESC rating is the circuit motor's electrical power by the textbook formula), and the dry
 mass's derivative against central differences in float64."""
 
@@ -42,17 +43,21 @@ def test_rules_hold_against_their_definitions(sized):
     assert float(s.thrust_max_N) == pytest.approx(t_max, rel=1e-12)
     perf = _thrust(_rotor(), polar, t_max, check=False)
     assert float(perf.thrust_N) == pytest.approx(t_max, rel=1e-6)
-    # the motor's peak torque is the full-thrust torque; its winding gives 1.2 x that speed
+    # the motor's peak torque is the full-thrust torque; its winding lets the whole pack voltage
+    # drive that torque at that speed: V = omega / Kv_SI + I R, I = Q Kv_SI + I0 (DC circuit)
     assert float(s.motor.max_torque_Nm) == pytest.approx(float(perf.torque_Nm), rel=1e-9)
+    assert bool(s.winding_converged)
     kv = float(s.motor.circuit.kv_rpm_per_V)
-    assert kv * V6 == pytest.approx(1.2 * float(perf.rpm), rel=1e-9)
-    # ESC rating: P = (Q Kv_SI + I0) (I R + omega / Kv_SI), the DC-motor circuit by hand
     c = s.motor.circuit
     kv_si = kv * RPM_TO_RAD_S
     omega = float(perf.rpm) * RPM_TO_RAD_S
     i = float(perf.torque_Nm) * kv_si + float(c.no_load_current_A)
+    assert omega / kv_si + i * float(c.resistance_ohm) == pytest.approx(V6, rel=1e-9)
+    assert kv * V6 > float(perf.rpm)  # the no-load speed is above the full-thrust speed
+    # ESC rating: P = I (I R + omega / Kv_SI) = I V at full throttle
     p = i * (i * float(c.resistance_ohm) + omega / kv_si)
     assert float(s.esc_power_W) == pytest.approx(p, rel=1e-9)
+    assert float(s.esc_power_W) == pytest.approx(i * V6, rel=1e-9)
     # rotors on a quad frame: arm = R (1 + 0.1) / sin(45 deg), exactly touching the clearance
     assert float(s.arm_length_m) == pytest.approx(0.30 * 1.1 * np.sqrt(2.0), rel=1e-12)
     assert float(s.spacing_margin_m) == pytest.approx(0.0, abs=1e-12)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -215,6 +216,37 @@ def test_matched_kv_rule():
     sm = scaling.scaled_motor(MOTOR, 1.0, kv)
     assert float(sm.circuit.back_emf_V(rpm)) == pytest.approx(V / margin, rel=1e-12)
     assert float(scaling.kv_from_kt(scaling.kt_from_kv(kv))) == pytest.approx(kv, rel=1e-14)
+
+
+def test_full_throttle_winding_closes_the_circuit_and_differentiates():
+    """Kv with which the pack voltage drives the torque at the speed: V = omega Kt + R (Q/Kt + I0)
+    (the DC circuit written out here), for the theory exponents and the catalogue's fitted ones
+    (a non-linear equation in Kt); its gradient against central differences in float64."""
+    fitted = eqx.tree_at(
+        lambda m: (m.resistance_kt_exp, m.current_kt_exp), MOTOR, (jnp.asarray(1.768), -1.208)
+    )
+    for law in (MOTOR, fitted):
+        for T, V, rpm, Q in ((1.0, 22.2, 5000.0, 1.2), (0.3, 22.2, 9000.0, 0.36)):
+            kv, ok = scaling.full_throttle_kv_rpm_per_V(law, T, V, rpm, Q)
+            assert bool(ok)
+            kt = 60.0 / (2.0 * np.pi * float(kv))
+            r = float(law.resistance_ohm(T, kt))
+            i = Q / kt + float(law.no_load_current_A(T, kt))
+            assert rpm * np.pi / 30.0 * kt + i * r == pytest.approx(V, rel=1e-12)
+            assert float(kv) * V > rpm  # the no-load speed lies above the operating speed
+
+    def kv_of(x):
+        return scaling.full_throttle_kv_rpm_per_V(fitted, x[0], x[1], x[2], x[3])[0]
+
+    x0 = np.array([1.0, 22.2, 5000.0, 1.2])
+    grad = np.asarray(jax.grad(kv_of)(jnp.asarray(x0)))
+    h = 1e-6 * np.abs(x0)
+    fd = [
+        (float(kv_of(x0 + h[k] * np.eye(4)[k])) - float(kv_of(x0 - h[k] * np.eye(4)[k])))
+        / (2 * h[k])
+        for k in range(4)
+    ]
+    np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
 def _all_laws(x):

@@ -10,10 +10,11 @@ import pathlib
 import jax
 import numpy as np
 
-from stagedrone_jax.aero.bemt import RotorStatus
+from stagedrone_jax.aero.bemt import FAILURE_BITS, RotorStatus, hover
 from stagedrone_jax.analyses.case import evaluate_allocation, evaluate_sweep, to_numpy
 from stagedrone_jax.analyses.uncertainty import monte_carlo
 from stagedrone_jax.app.plots import plot_case
+from stagedrone_jax.components.motor import CircuitMotor
 from stagedrone_jax.components.scaling import FrameModel, arm_length_m
 from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models_and_parts, build_spreads
@@ -21,7 +22,9 @@ from stagedrone_jax.io.config import Config, ConfigError, LossesConfig
 from stagedrone_jax.io.serialize import dumps_json
 from stagedrone_jax.io.serialize import num as _num
 from stagedrone_jax.io.writer import atomic_write_text
-from stagedrone_jax.numerics.units import G0
+from stagedrone_jax.numerics.rootfind import illinois
+from stagedrone_jax.numerics.units import G0, RPM_TO_RAD_S
+from stagedrone_jax.system.parts import PartsModel
 from stagedrone_jax.system.staging import StageStatus, reason_text
 
 
@@ -197,7 +200,7 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
             for k, c in enumerate(counts[1:])
         },
         hover_at_takeoff=_hover_summary(cfg, models, r, bi),
-        constraints=_constraints(cfg, models, r, bi),
+        constraints=_constraints(cfg, models, r, bi, sized),
     )
     base["warnings"] = _design_warnings(cfg, models, r, bi, int(counts[0]))
     dl = base["hover_at_takeoff"]["disk_loading_N_m2"]
@@ -313,13 +316,14 @@ def _limit(name, value, limit, kind, source) -> dict:
     """One physical limit of the best design: ``kind`` "max" (value <= limit holds) or "min";
     ``active`` when the value is within 1 % of the limit or beyond it. Without a value or a
     finite limit: reported, neither holding nor binding (``ok`` None)."""
-    known = value is not None and limit is not None and math.isfinite(limit)
+    has_limit = limit is not None and math.isfinite(limit)
+    known = value is not None and has_limit
     ok = (value <= limit if kind == "max" else value >= limit) if known else None
     near = known and abs(value - limit) <= ACTIVE_REL * abs(limit)
     return {
         "name": name,
         "value": None if value is None else _num(value),
-        "limit": _num(limit) if known else None,
+        "limit": _num(limit) if has_limit else None,  # shown even when no value is known
         "kind": kind,
         "ok": None if ok is None else bool(ok),
         "active": bool(near or ok is False),
@@ -327,7 +331,219 @@ def _limit(name, value, limit, kind, source) -> dict:
     }
 
 
-def _constraints(cfg, models, r, bi: int) -> list[dict]:
+@jax.jit
+def _full_throttle_solve(
+    rotor, polar, atmosphere, options, kv_rpm_per_V, resistance_ohm, i0_A, volts
+):
+    """The full-throttle operating point of a rotor on a circuit motor (:func:`_full_throttle`;
+    module-level jit: compiled once per process, on first use)."""
+    kv_si = kv_rpm_per_V * RPM_TO_RAD_S
+
+    def motor_torque_Nm(rpm):
+        # V_m = V_pack: I = (V - omega / Kv_SI) / R, Q = (I - I0) / Kv_SI
+        current = (volts - rpm * RPM_TO_RAD_S / kv_si) / resistance_ohm
+        return (current - i0_A) / kv_si
+
+    def excess_Nm(rpm):
+        rotor_Nm = hover(rotor, polar, rpm, atmosphere, options, check=False).torque_Nm
+        return motor_torque_Nm(rpm) - rotor_Nm
+
+    # the motor's torque falls linearly to 0 at its no-load speed Kv (V - I0 R), where the
+    # rotor still needs torque; at 5 % of it the motor is near its stall torque
+    rpm_free = (volts - i0_A * resistance_ohm) * kv_rpm_per_V
+    rpm, bracketed = illinois(excess_Nm, 0.05 * rpm_free, rpm_free, 60)
+    perf = hover(rotor, polar, rpm, atmosphere, options, check=False)
+    return {
+        "rpm": rpm,
+        "thrust_N": perf.thrust_N,
+        "torque_Nm": perf.torque_Nm,
+        "motor_torque_Nm": motor_torque_Nm(rpm),
+        "current_A": (volts - rpm * RPM_TO_RAD_S / kv_si) / resistance_ohm,
+        "status": perf.status,
+        "bracketed": bracketed,
+    }
+
+
+def _full_throttle(models) -> dict | str:
+    """The full-throttle hover point of one rotor on a circuit motor (Kv, R, I0), or the reason
+    there is none (a string).
+
+    Full throttle: the ESC passes the whole nominal pack voltage, V_m = V_pack (an ideal ESC, no
+    pack sag, as the package's throttle = V_m / V_pack). The first-order DC circuit
+    (components/motor.py ``CircuitMotor``) then gives the current I = (V - omega / Kv_SI) / R and
+    the shaft torque Q_m = (I - I0) / Kv_SI, falling linearly with speed; the rotor's BEMT torque
+    (aero/bemt.py ``hover``) rises with it. The rotor runs where they are equal: one root on
+    (0.05, 1) x the no-load speed, found by Illinois (numerics/rootfind.py). Returns rpm, thrust
+    per rotor [N], rotor and motor torque [N m], current per motor [A], the BEMT status and
+    whether the root was bracketed; a solve that did not close (torques apart by more than
+    1e-6 relative, sqrt(eps) in float32) or a failed rotor is a reason, never a number."""
+    motor = models.motor
+    if not isinstance(motor, CircuitMotor):
+        return "no circuit"
+    volts = float(models.pack.nominal_voltage_V)
+    res = float(motor.resistance_ohm)
+    i0 = float(motor.no_load_current_A)
+    kv = float(motor.kv_rpm_per_V)
+    if not (res > 0 and kv > 0 and volts > i0 * res):
+        return (
+            f"the circuit (Kv {kv:g} rpm/V, R {res:g} ohm, I0 {i0:g} A) at {volts:g} V has no "
+            "finite full-throttle point (R <= 0, or I0 R >= V)"
+        )
+    out = _full_throttle_solve(
+        models.rotor,
+        models.polar,
+        models.atmosphere,
+        models.options,
+        motor.kv_rpm_per_V,
+        motor.resistance_ohm,
+        motor.no_load_current_A,
+        models.pack.nominal_voltage_V,
+    )
+    rtol = max(1e-6, math.sqrt(float(np.finfo(np.asarray(out["torque_Nm"]).dtype).eps)))
+    out = {k: np.asarray(v).item() for k, v in out.items()}
+    q = out["torque_Nm"]
+    converged = out["bracketed"] and abs(out["motor_torque_Nm"] - q) <= rtol * max(abs(q), 1e-12)
+    if not converged or int(out["status"]) & int(FAILURE_BITS) or not out["thrust_N"] > 0:
+        return (
+            f"the full-throttle solve failed (bracketed {bool(out['bracketed'])}, rotor status "
+            f"{int(out['status'])}, torque {out['motor_torque_Nm']:.4g} vs {q:.4g} N m)"
+        )
+    return out
+
+
+def _thrust_to_weight_row(cfg, models, takeoff_kg: float, point) -> dict:
+    """Full-throttle thrust of all rotors / take-off weight, against ``vehicle.thrust_to_weight``
+    (default 2: the control margin the scaled parts are sized for, system/parts.py; a T/W of 2
+    leaves half the thrust for control at hover, the figure of heavy-lift multirotors, e.g.
+    https://fpvhandbook.com/fundamentals/physics-of-flight: "Cinematic / heavy 2 - 3").
+    A circuit motor: :func:`_full_throttle`; another motor model: ``motor.max_thrust_N`` when
+    given, else no value (the model has no full throttle). ``point``: :func:`_full_throttle`."""
+    n_rot = int(cfg.vehicle.n_rotors)
+    weight_N = takeoff_kg * G0
+    limit = float(cfg.vehicle.thrust_to_weight)
+    cite = f"vehicle.thrust_to_weight (default {limit:g}, the usual multirotor control margin)"
+    if isinstance(point, dict):
+        motor = models.motor
+        i_max = float(motor.max_current_A)
+        over = (
+            f"; above the motor's current limit {i_max:.4g} A"
+            if math.isfinite(i_max) and point["current_A"] > i_max
+            else ""
+        )
+        return _limit(
+            "thrust_to_weight_full_throttle",
+            n_rot * point["thrust_N"] / weight_N,
+            limit,
+            "min",
+            f"{cite}; weight at the take-off mass {takeoff_kg:.4g} kg; full throttle of the "
+            "circuit motor at the nominal "
+            f"{float(models.pack.nominal_voltage_V):.4g} V (V_m = V_pack): the rotor's BEMT "
+            f"torque equals the motor's at {point['rpm']:.5g} rpm, {point['thrust_N']:.5g} N per "
+            f"rotor, {point['current_A']:.4g} A per motor{over}",
+        )
+    t_max = float(models.motor.max_thrust_N)
+    if point == "no circuit" and math.isfinite(t_max):
+        return _limit(
+            "thrust_to_weight_full_throttle",
+            n_rot * t_max / weight_N,
+            limit,
+            "min",
+            f"{cite}; weight at the take-off mass {takeoff_kg:.4g} kg; motor.max_thrust_N = "
+            f"{t_max:g} N per rotor (this motor model has no "
+            "circuit: its rated maximum thrust stands for full throttle)",
+        )
+    why = (
+        f"motor.model has no circuit (Kv, R, I0) and motor.max_thrust_N is not set: the "
+        f"full-throttle thrust cannot be computed; {cite}"
+        if point == "no circuit"
+        else f"{point}; {cite}"
+    )
+    return _limit("thrust_to_weight_full_throttle", None, limit, "min", why)
+
+
+def _esc_current_rows(models, sized, p_motor_W: float, full_throttle) -> list[dict]:
+    """The current per ESC against its rating: at the take-off hover and, with a circuit motor,
+    at full throttle (:func:`_full_throttle`). The scaled ESC is rated for the motor's
+    electrical power at the full-throttle thrust it is sized for (system/parts.py
+    ``size_parts``: ``esc_power_W``); currents are power / nominal pack voltage (the
+    battery-side current of an ideal ESC, as the motor's current limit here; at full throttle,
+    V_m = V_pack, that is the motor current itself)."""
+    volts = float(models.pack.nominal_voltage_V)
+    if sized is None:
+        return [
+            _limit(
+                "esc_current_A",
+                None,
+                None,
+                "max",
+                "vehicle.parts = 'given': no ESC rating is known (the scaled parts rate it)",
+            )
+        ]
+    rating_W = float(sized.esc_power_W)
+    rated = (
+        f"ESC rated {rating_W:.4g} W (system/parts.py: the motor's electrical power at the "
+        f"full-throttle thrust it is sized for) / {volts:.4g} V"
+    )
+    rows = [
+        _limit(
+            "esc_current_A",
+            p_motor_W / volts,
+            rating_W / volts,
+            "max",
+            f"{rated}; value: take-off hover motor power / V",
+        )
+    ]
+    if isinstance(full_throttle, dict):
+        rows.append(
+            _limit(
+                "esc_current_full_throttle_A",
+                full_throttle["current_A"],
+                rating_W / volts,
+                "max",
+                f"{rated}; value: the motor current at full throttle "
+                f"({full_throttle['rpm']:.5g} rpm, V_m = V_pack)",
+            )
+        )
+    return rows
+
+
+def _rotor_spacing_row(cfg, models, sized) -> dict:
+    """Adjacent rotor centres 2 L sin(pi/n) against 2 R (1 + clearance): the no-overlap rule of
+    components/scaling.py (``arm_length_m``, ``rotor_spacing_margin_m``; FAST-UAV's arm length
+    at zero clearance) with the clearance the scaled parts use (system/parts.py ``PartsModel``,
+    default 0.1). The arm length is known for scaled parts only; for given parts the source
+    gives the arm length the rule needs."""
+    n_rot = int(cfg.vehicle.n_rotors)
+    radius = float(models.rotor.radius_m)
+    clearance = float(PartsModel.default().clearance)
+    need_m = 2.0 * radius * (1.0 + clearance)
+    rule = (
+        f"no overlap with {clearance:.0%} clearance, 2 R (1 + {clearance:g}) = {need_m:.4g} m "
+        "(components/scaling.py arm_length_m)"
+    )
+    if sized is None:
+        arm = float(arm_length_m(radius, n_rot, clearance))
+        return _limit(
+            "rotor_spacing_m",
+            None,
+            need_m,
+            "min",
+            f"vehicle.parts = 'given': the arm length is not known; {n_rot} rotors of R = "
+            f"{radius:g} m need arms (hub to rotor axis) of at least R (1 + {clearance:g}) / "
+            f"sin(pi / {n_rot}) = {arm:.4g} m; {rule}",
+        )
+    arm = float(sized.arm_length_m)
+    return _limit(
+        "rotor_spacing_m",
+        2.0 * arm * math.sin(math.pi / n_rot),
+        need_m,
+        "min",
+        f"2 L sin(pi / {n_rot}) with the scaled frame's arm L = {arm:.4g} m (sized by the "
+        f"rule, so it binds); {rule}",
+    )
+
+
+def _constraints(cfg, models, r, bi: int, sized=None) -> list[dict]:
     """The best design's physical limits, each with its value, limit and whether it holds and
     binds (issue 14 item 4), over its stages (the first, heaviest, stage sets most):
     tip Mach (``optimize.max_tip_mach``), blade loading C_T/sigma against the model's stall
@@ -335,10 +551,16 @@ def _constraints(cfg, models, r, bi: int) -> list[dict]:
     theory for a uniform lift coefficient: Leishman, Principles of Helicopter Aerodynamics,
     2nd ed., ch. 3), the motor's current, power and thrust limits, the pack C-rate
     (``losses.max_c_rate``), the pack capacities against the pack model's data, the hover
-    throttle (circuit motors) against :data:`HOVER_THROTTLE_WINDOW`, and the blade aspect ratio
-    (reported; no limit is cited)."""
+    throttle (circuit motors) against :data:`HOVER_THROTTLE_WINDOW`, the blade aspect ratio
+    (reported; no limit is cited), the thrust-to-weight margin at full throttle
+    (:func:`_thrust_to_weight_row`), the current per ESC against its rating
+    (:func:`_esc_current_rows`) and the rotor spacing on the frame (:func:`_rotor_spacing_row`).
+    ``sized``: the :class:`~stagedrone_jax.system.parts.SizedParts` of ``vehicle.parts =
+    'scaled'`` (rebuilt from ``cfg`` when not given)."""
     if bi < 0:
         return []
+    if sized is None and cfg.vehicle.parts == "scaled":
+        sized = build_models_and_parts(cfg)[1]
     d = r["details"]
     n = int(r["stage_counts"][bi])
     thrust = np.asarray(d.thrust_N[0][:n], float)
@@ -470,6 +692,10 @@ def _constraints(cfg, models, r, bi: int) -> list[dict]:
             "(1 - r0) R / mean chord; reported, no cited limit",
         )
     )
+    full = _full_throttle(models)
+    out.append(_thrust_to_weight_row(cfg, models, float(r["takeoff_mass_kg"][bi]), full))
+    out += _esc_current_rows(models, sized, p_motor, full)
+    out.append(_rotor_spacing_row(cfg, models, sized))
     return out
 
 

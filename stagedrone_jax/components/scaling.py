@@ -43,6 +43,7 @@ import math
 import pathlib
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -285,6 +286,41 @@ def scaled_motor(law: MotorScalingLaw, torque_nom_Nm, kv_rpm_per_V) -> ScaledMot
         max_torque_Nm=tmax,
         in_range=law.in_range(torque_nom_Nm, kt),
     )
+
+
+def full_throttle_kv_rpm_per_V(
+    law: MotorScalingLaw, torque_nom_Nm, voltage_V, rpm, torque_Nm, n_newton: int = 8
+) -> tuple[Array, Array]:
+    """Kv [rpm/V] with which a motor of ``law`` and nominal torque ``torque_nom_Nm`` delivers
+    ``torque_Nm`` [N m] at ``rpm`` with the whole ``voltage_V`` [V] across it (full throttle).
+
+    The first-order DC circuit (components/motor.py): V = omega Kt + R(Kt) (Q / Kt + I0(Kt)),
+    with R and I0 from the law at (T_nom, Kt). The back-EMF term grows with Kt, the I R term
+    too (R ~ Kt^2, I0 ~ 1/Kt for the theory exponents: then the right side is linear in Kt), so
+    the root is unique; Newton from the no-load guess V / omega, 8 steps (one for the theory
+    exponents). Differentiated by one Newton step from the stopped root (the implicit-function
+    derivative, exact at convergence). Returns (Kv, converged): the circuit equation holds to
+    1e-9 relative. A fixed no-load margin (:func:`matched_kv_rpm_per_V`) cannot guarantee this:
+    the I R drop of a small motor at its peak torque can exceed the margin, and the sized motor
+    then does not reach the thrust it was sized for.
+    """
+    volts = _f(voltage_V)
+    omega = _f(rpm) * RPM_TO_RAD_S
+    q = _f(torque_Nm)
+
+    def residual_V(kt):
+        r = law.resistance_ohm(torque_nom_Nm, kt)
+        return omega * kt + r * (q / kt + law.no_load_current_A(torque_nom_Nm, kt)) - volts
+
+    kt = jax.lax.stop_gradient(volts / omega)
+    for _ in range(n_newton):
+        f, df = jax.jvp(residual_V, (kt,), (jnp.ones_like(kt),))
+        kt = jnp.maximum(kt - f / df, 1e-3 * jax.lax.stop_gradient(volts / omega))
+        kt = jax.lax.stop_gradient(kt)
+    f, df = jax.jvp(residual_V, (kt,), (jnp.ones_like(kt),))
+    kt_root = kt - f / jax.lax.stop_gradient(df)  # value: one more step; gradient: -f_theta / f'
+    converged = jnp.abs(residual_V(jax.lax.stop_gradient(kt_root))) <= 1e-9 * volts
+    return kv_from_kt(kt_root), converged
 
 
 def matched_kv_rpm_per_V(voltage_V, rpm_required, speed_margin=1.2) -> Array:

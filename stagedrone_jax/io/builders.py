@@ -275,6 +275,15 @@ def _build_parts(cfg, rotor, polar, atmosphere, options, pack) -> tuple[SizedPar
             f"per rotor; rotor status {failed}): lower vehicle.thrust_to_weight or enlarge the "
             "rotor",
         )
+    if not bool(sized.winding_converged):
+        raise _err(
+            cfg,
+            "vehicle.thrust_to_weight",
+            f"vehicle.parts = 'scaled': no motor winding drives the full-throttle torque "
+            f"{float(sized.torque_max_Nm):.4g} N m at {float(sized.rpm_max):.5g} rpm from "
+            f"{float(pack.nominal_voltage_V):.4g} V: lower vehicle.thrust_to_weight or raise "
+            "battery.cells",
+        )
     dry = v.payload_kg + v.other_kg + float(sized.parts_kg)
     if not dry < v.takeoff_mass_kg:
         raise _err(

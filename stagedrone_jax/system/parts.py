@@ -8,9 +8,11 @@ work at the heaviest weight). From that one operating point:
 * the rotor's BEMT gives the torque and speed at full thrust (``aero.bemt.hover_at_thrust``);
 * the motor's maximum torque equals that torque, which fixes its nominal rating through the
   scaling law (Budinger et al. 2020; :class:`~stagedrone_jax.components.scaling.MotorScalingLaw`),
-  and its winding is matched to the pack voltage and that speed
-  (:func:`~stagedrone_jax.components.scaling.matched_kv_rpm_per_V`); the result is the package's
-  circuit motor, so the sweep's electrical power then follows the rotor's actual torque and speed;
+  and its winding (Kv) is the one with which the whole pack voltage drives that torque at that
+  speed, I R drop included, so the motor reaches the thrust it is sized for at full throttle
+  (:func:`~stagedrone_jax.components.scaling.full_throttle_kv_rpm_per_V`); the result is the
+  package's circuit motor, so the sweep's electrical power then follows the rotor's actual
+  torque and speed;
 * the ESC is rated for the motor's electrical power there;
 * the blades follow the rotor planform (:class:`~stagedrone_jax.components.scaling.BladeMassModel`);
 * the arms are as long as the no-overlap rule asks and sized in bending for the full thrust, the
@@ -36,7 +38,7 @@ from stagedrone_jax.components.scaling import (
     MotorScalingLaw,
     ScaledMotor,
     arm_length_m,
-    matched_kv_rpm_per_V,
+    full_throttle_kv_rpm_per_V,
     rotor_spacing_margin_m,
     scaled_motor,
 )
@@ -52,8 +54,6 @@ class PartsModel(eqx.Module):
         motor_law, esc_law, blades, frame: the scaling laws (fitted defaults:
             :meth:`PartsModel.default`).
         thrust_to_weight: full-throttle thrust / weight at the maximum take-off mass [-].
-        speed_margin: no-load speed at full throttle / rotor speed at full thrust [-] (the
-            winding rule of :func:`~stagedrone_jax.components.scaling.matched_kv_rpm_per_V`).
         clearance: relative gap between neighbouring rotor discs [-].
     """
 
@@ -62,7 +62,6 @@ class PartsModel(eqx.Module):
     blades: BladeMassModel
     frame: FrameModel
     thrust_to_weight: Array = eqx.field(default=2.0, converter=as_float)
-    speed_margin: Array = eqx.field(default=1.2, converter=as_float)
     clearance: Array = eqx.field(default=0.1, converter=as_float)
 
     @staticmethod
@@ -92,6 +91,7 @@ class SizedParts(eqx.Module):
     arm_length_m: Array
     spacing_margin_m: Array  # >= 0: the rotors fit on the frame
     rotor_status: Array  # RotorStatus of the full-thrust solve (0 = solved)
+    winding_converged: Array  # the full-throttle winding equation holds (Kv solve converged)
     motor_in_range: Array
     esc_in_range: Array
     blades_in_range: Array
@@ -135,7 +135,7 @@ def size_parts(
     torque_nom = law.torque_ref_Nm * (perf.torque_Nm / law.max_torque_ref_Nm) ** (
         1.0 / law.max_torque_exp
     )
-    kv = matched_kv_rpm_per_V(voltage_V, perf.rpm, parts.speed_margin)
+    kv, wound = full_throttle_kv_rpm_per_V(law, torque_nom, voltage_V, perf.rpm, perf.torque_Nm)
     motor = scaled_motor(law, torque_nom, kv)
     _, _, p_elec = motor.circuit.operating_point(perf.power_W, perf.rpm)
     arm = arm_length_m(rotor.radius_m, n, parts.clearance)
@@ -154,6 +154,7 @@ def size_parts(
         arm_length_m=arm,
         spacing_margin_m=rotor_spacing_margin_m(arm, rotor.radius_m, n, parts.clearance),
         rotor_status=perf.status,
+        winding_converged=wound,
         motor_in_range=motor.in_range,
         esc_in_range=parts.esc_law.in_range(p_elec),
         blades_in_range=parts.blades.in_range(rotor.radius_m),
