@@ -151,7 +151,7 @@ def cmd_rotor(args) -> int:
 
     import jax.numpy as jnp
 
-    from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus
+    from stagedrone_jax.aero.bemt import NOTICE_TEXT, BemtOptions, RotorStatus
     from stagedrone_jax.components.atmosphere import Atmosphere
     from stagedrone_jax.io.builders import bemt_options, build_polar, build_rotor
     from stagedrone_jax.io.config import load_config
@@ -306,30 +306,18 @@ def cmd_rotor(args) -> int:
     for p in points:
         notices |= p.get("notices", 0)
     lo_re, hi_re = polar.re_range
-    for bit, text in (
-        (
-            RotorStatus.RE_BELOW_TABLE,
-            f"a blade station's Reynolds number is below the polar's lowest, {lo_re:.3g}; "
-            "the table's edge is used there (the result does not follow Re below it)",
-        ),
-        (
-            RotorStatus.RE_ABOVE_TABLE,
-            f"a blade station's Reynolds number is above the polar's highest, {hi_re:.3g}; "
-            "the table's edge is used there",
-        ),
-        (
-            RotorStatus.ALPHA_OUTSIDE_DATA,
-            "a blade station's angle of attack is outside the polar's data (the table there is "
-            "an extrapolation, e.g. Viterna)",
-        ),
-        (
-            RotorStatus.MACH_ABOVE_DRAG_RISE,
-            "a blade station's Mach number is above the drag rise, where the incompressible "
-            "polar does not hold",
-        ),
-    ):
+    where = {  # the polar's own figures beside the shared text
+        RotorStatus.RE_BELOW_TABLE: f"; the polar's lowest is {lo_re:.3g}",
+        RotorStatus.RE_ABOVE_TABLE: f"; the polar's highest is {hi_re:.3g}",
+        RotorStatus.ALPHA_OUTSIDE_DATA: " (e.g. Viterna)",
+        RotorStatus.MACH_ABOVE_DRAG_RISE: ", where the incompressible polar does not hold",
+    }
+    for bit, text in NOTICE_TEXT.items():
         if notices & int(bit):
-            print(f"notice {int(bit)} ({bit.name}): {text}", file=sys.stderr)
+            print(
+                f"notice {int(bit)} ({bit.name}): {text} at a blade station{where[bit]}",
+                file=sys.stderr,
+            )
     if args.json:
         from stagedrone_jax.io.serialize import dumps_json
         from stagedrone_jax.io.writer import atomic_write_text

@@ -153,6 +153,13 @@ NOTICE_BITS = int(
     | RotorStatus.ALPHA_OUTSIDE_DATA
     | RotorStatus.MACH_ABOVE_DRAG_RISE
 )
+#: what each notice bit means, for every report that names one (sweep warnings, ``rotor``)
+NOTICE_TEXT = {
+    RotorStatus.RE_BELOW_TABLE: "Reynolds number below the table (clamped to its lowest Re)",
+    RotorStatus.RE_ABOVE_TABLE: "Reynolds number above the table (clamped to its highest Re)",
+    RotorStatus.ALPHA_OUTSIDE_DATA: "angle of attack outside the polar's data (extrapolated)",
+    RotorStatus.MACH_ABOVE_DRAG_RISE: "section Mach number above the drag rise",
+}
 
 
 class RotorPerformance(eqx.Module):

@@ -10,7 +10,7 @@ import pathlib
 import jax
 import numpy as np
 
-from stagedrone_jax.aero.bemt import FAILURE_BITS, RotorStatus, hover
+from stagedrone_jax.aero.bemt import FAILURE_BITS, NOTICE_TEXT, hover
 from stagedrone_jax.analyses.case import evaluate_allocation, evaluate_sweep, to_numpy
 from stagedrone_jax.analyses.uncertainty import monte_carlo
 from stagedrone_jax.app.plots import plot_case
@@ -246,13 +246,6 @@ def stored_sweep(models, target_h, plot_counts, **kwargs):
 
 
 #: what each rotor notice bit means, as a warning
-_ROTOR_NOTICES = {
-    RotorStatus.RE_BELOW_TABLE: "Reynolds number below the table (clamped to its lowest Re)",
-    RotorStatus.RE_ABOVE_TABLE: "Reynolds number above the table (clamped to its highest Re)",
-    RotorStatus.ALPHA_OUTSIDE_DATA: "angle of attack outside the polar's data (extrapolated)",
-    RotorStatus.MACH_ABOVE_DRAG_RISE: "section Mach number above the drag rise",
-}
-
 #: the highest peak efficiency of a drone BLDC motor we can back with data: the best of the 21
 #: KDE Direct motors (CWRU-VTOL/MotorDatabase tables, copied in data/catalogues/kde_cwru) by their
 #: own circuit constants, eta_max = (1 - sqrt(I0 R / V))^2 with the listed I0 at 10 V and the
@@ -848,7 +841,7 @@ def _design_warnings(cfg, models, r, bi: int, n_best: int) -> list[str]:
         )
     notices = int(r.get("curve_notices", 0))
     if notices:
-        what = "; ".join(text for bit, text in _ROTOR_NOTICES.items() if notices & int(bit))
+        what = "; ".join(text for bit, text in NOTICE_TEXT.items() if notices & int(bit))
         out.append(
             f"the rotor model ran outside its polar's data at some thrusts of the power curve "
             f"(half the dry weight to 105 % of take-off): {what}; `stagedrone rotor` shows where"
