@@ -8,10 +8,15 @@ Data (copied into tests/data with their SOURCE.md):
   (MIT), who also supply the NACA 0012 table used here.
 - UIUC Propeller Data Site (Brandt, Deters, Ananda, Dantsker & Selig): APC Free Flight 4.2x4
   geometry and static test, as redistributed by qprop.c (MIT).
+- Sections 7 on (issue 15's validation set): further UIUC static tests with measured or published
+  geometry and the polars published with them or stated stand-ins; each one's data, origin and
+  licence are in its tests/data/<name>/SOURCE.md. Sections 5 and 6 are written by hand and are
+  kept as they stand in docs/validation.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import jax
@@ -29,7 +34,7 @@ import numpy as np  # noqa: E402
 
 from stagedrone_jax.aero.bemt import BemtOptions, hover  # noqa: E402
 from stagedrone_jax.components.polar import Polar  # noqa: E402
-from stagedrone_jax.components.rotor import parametric_rotor  # noqa: E402
+from stagedrone_jax.components.rotor import Rotor, parametric_rotor  # noqa: E402
 from stagedrone_jax.io import polar_files as polar_io  # noqa: E402
 from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file  # noqa: E402
 
@@ -44,6 +49,8 @@ RAM_R, RAM_C, RAM_NB, RAM_R0, RAM_RPM = 0.656, 0.060, 3, 0.19, 800.0
 RAM_SIGMA = RAM_NB * RAM_C / (np.pi * RAM_R)
 APC_R = 4.2 * 0.0254 / 2.0
 FM_CUT = 0.04  # C_T/sigma below which the FM comparison is not scored
+FIG = DOCS / "figures"
+NACA4412 = DATA / "xflr5_naca4412_ncrit6"
 
 hover_batch = jax.jit(jax.vmap(hover, in_axes=(0, None, 0, None, None)))
 hover_one = jax.jit(hover)
@@ -227,10 +234,16 @@ def main():
     fig.savefig(IMG / "bemt_ideal_limit.png", dpi=120)
     plt.close(fig)
 
-    write_markdown(results, exp_fm, apc, apc_res, ns, conv, ideal_rows, curves)
+    rotor_sections = []
+    for number, case in enumerate(validation_rotors(), start=7):
+        res = {key: static_errors(case, opts) for key, opts in STATIC_OPTIONS}
+        plot_static(case, res)
+        rotor_sections += static_section(number, case, res)
+
+    write_markdown(results, exp_fm, apc, apc_res, ns, conv, ideal_rows, curves, rotor_sections)
 
 
-def write_markdown(results, exp_fm, apc, apc_res, ns, conv, ideal_rows, curves):
+def write_markdown(results, exp_fm, apc, apc_res, ns, conv, ideal_rows, curves, rotor_sections):
     base = results[0][2]
     m = exp_fm[:, 0] >= FM_CUT
     lines = [
@@ -373,8 +386,338 @@ def write_markdown(results, exp_fm, apc, apc_res, ns, conv, ideal_rows, curves):
         "![ideal limit](img/bemt_ideal_limit.png)",
         "",
     ]
+    lines += hand_written_sections() + rotor_sections
     (DOCS / "validation.md").write_text("\n".join(lines))
     print("\n".join(lines))
+
+
+# ---- issue 15's validation set: static tests of further public rotors ------------------------
+
+#: model variants compared on each rotor: the default model, and Snel's rotational stall delay
+#: (BemtOptions.stall_delay; Snel et al. 1993, cited in stagedrone_jax/aero/bemt.py)
+STATIC_OPTIONS = (("baseline", BemtOptions()), ("stall delay", BemtOptions(stall_delay=True)))
+#: issue 15's target for a rotor computed with its own published polars [%]
+TARGET_CT, TARGET_CP = 8.0, 12.0
+
+
+@dataclasses.dataclass(frozen=True)
+class StaticRotorCase:
+    """One rotor of the validation set: geometry, polar, measured static (rpm, CT, CP)."""
+
+    key: str  #: figure name
+    title: str
+    rotor: Rotor
+    polar: Polar
+    exp: np.ndarray  #: (n, 3): rpm, CT, CP (propeller convention)
+    polar_label: str
+    own_polar: bool  #: the polars are the blade section's own (issue 15's target applies)
+    about: tuple  #: markdown lines: source, geometry, polar
+    gap: object  #: callable(case, res) -> markdown lines on the remaining gap
+
+
+def validation_rotors() -> list[StaticRotorCase]:
+    """The rotors of sections 7 on; data and citations in tests/data/<folder>/SOURCE.md."""
+    naca4412 = polar_io.load_xfoil_directory(NACA4412)
+    cases = []
+
+    d = DATA / "uiuc_apc_slow_flyer_10x7"
+    cases.append(
+        StaticRotorCase(
+            key="apcsf_10x7",
+            title="APC Slow Flyer 10x7 static test (UIUC Propeller Data Site)",
+            rotor=rotor_from_uiuc_file(d / "apcsf_10x7_geom.txt", radius_m=0.127, n_blades=2),
+            polar=naca4412,
+            exp=np.loadtxt(d / "apcsf_10x7_static_kt0827.txt", skiprows=1),
+            polar_label="NACA 4412 xflr5 polars (n_crit 6), stand-in",
+            own_polar=False,
+            about=(
+                "UIUC Volume 1 (Brandt & Selig 2011): measured geometry `apcsf_10x7_geom.txt`"
+                " (18 stations,",
+                "r/R 0.15-1, c/R, beta), static test `apcsf_10x7_static_kt0827.txt`, D = 10 in"
+                " (R = 0.127 m),",
+                "2 blades, 2283-5987 rpm; files from qprop.c (MIT). **Polar: a stand-in.** UIUC"
+                " publishes",
+                "no polar for this blade and APC's section is not public; we use the NACA 4412"
+                " xflr5 polars",
+                "(n_crit 6, Re 3e4-5e5, Viterna-extended) that qprop.c uses for the same"
+                " propeller, one",
+                "section for the whole blade. 24 Gauss-Legendre stations from r/R = 0.15,"
+                " Prandtl tip loss,",
+                "ISA sea level. Deviation = model / measured - 1.",
+            ),
+            gap=_gap_apcsf_10x7,
+        )
+    )
+
+    d = DATA / "uiuc_apc_electric_16x8"
+    cases.append(
+        StaticRotorCase(
+            key="apce_16x8",
+            title="APC Thin Electric 16x8 static test (UIUC Propeller Data Site)",
+            rotor=rotor_from_uiuc_file(
+                d / "apce_16x8_geom_from_pe0.txt", radius_m=0.2032, n_blades=2
+            ),
+            polar=naca4412,
+            exp=np.loadtxt(d / "apce_16x8_static_2150od.txt", skiprows=1),
+            polar_label="NACA 4412 xflr5 polars (n_crit 6), stand-in",
+            own_polar=False,
+            about=(
+                "UIUC Volume 4: static test `apce_16x8_static_2150od.txt`, D = 16 in"
+                " (R = 0.2032 m), 2 blades,",
+                "980-6953 rpm. **Geometry: the manufacturer's** (APC's `16x8E-PERF.PE0`: chord"
+                " and twist at 38",
+                "stations from the hub transition r/R = 0.175 to the tip), converted to"
+                " `r/R c/R beta`; UIUC",
+                "publishes no measured geometry for this propeller. **Polar: a stand-in**, the"
+                " NACA 4412 xflr5",
+                "polars (n_crit 6) that qprop.c uses for it, one section for the whole blade."
+                " Files from",
+                "qprop.c (MIT). 24 Gauss-Legendre stations, Prandtl tip loss, ISA sea level.",
+            ),
+            gap=_gap_apce_16x8,
+        )
+    )
+
+    d = DATA / "uiuc_da4002_9x6.75"
+    cases.append(
+        StaticRotorCase(
+            key="da4002_9x6.75",
+            title="UIUC DA4002 9x6.75 static test, SDA1075 polars",
+            rotor=rotor_from_uiuc_file(
+                d / "da4002_9x6.75_geom_quadbemt.txt", radius_m=0.1143, n_blades=2
+            ),
+            polar=polar_io.load_xfoil_directory(d / "sda1075_xfoil_ncrit9"),
+            exp=np.loadtxt(d / "da4002_9x6.75_static_quadbemt.txt", skiprows=1),
+            polar_label="SDA1075 XFOIL polars (n_crit 9), the blade's section",
+            own_polar=True,
+            about=(
+                "UIUC Volume 2 (Deters, Ananda & Selig 2014): UIUC's own 9-in, 2-blade design"
+                " with the SDA1075",
+                "section; measured geometry (18 stations, r/R 0.15-1) and static test (19"
+                " points, 1547-5943 rpm),",
+                "D = 9.0 in (R = 0.1143 m), as transcribed in the public QuadBEMT validation"
+                " script (UIUC's",
+                "files themselves were not in the index searched). **Polar: the blade's own"
+                " section**, SDA1075,",
+                "XFOIL 6.99, n_crit 9, 13 Re from 1e4 to 1e6 (QuadBEMT's, Viterna-extended"
+                " beyond the data),",
+                "one section for the whole blade, as designed. 24 Gauss-Legendre stations from"
+                " r/R = 0.15, Prandtl",
+                "tip loss, ISA sea level.",
+            ),
+            gap=_gap_da4002,
+        )
+    )
+    return cases
+
+
+def _gap_apcsf_10x7(case, res):
+    b, s = res["baseline"], res["stall delay"]
+    return [
+        "**Remaining gap.** Thrust is low by about a tenth and power by about a fifth, and the",
+        "power deficit grows with rpm (from "
+        f"{b['dcp'][0]:+.1f} % at {b['rpm'][0]:.0f} rpm to {b['dcp'][-1]:+.1f} % at "
+        f"{b['rpm'][-1]:.0f} rpm): the measured CP rises by"
+        f" {100 * (case.exp[-1, 2] / case.exp[0, 2] - 1):.0f} % over the range, the model's"
+        f" changes by {100 * (b['cp'][-1] / b['cp'][0] - 1):+.0f} %.",
+        "The cause is not identified here (candidates: profile drag that does not fall with Re"
+        " on the",
+        "real blade as it does in the polar, and blade deflection under load). The station Re run",
+        f"from {b['re'][0]:.0f} to {b['re'][1]:.0f}; below the table's 3e4 the lookup clamps"
+        f" (notices = {b['notices']}). Snel's stall delay,",
+        "an option, adds inboard lift: mean CT error "
+        f"{np.mean(s['dct']):+.1f} %, CP {np.mean(s['dcp']):+.1f} % (more lift, more induced"
+        " power; it leaves drag",
+        "unchanged), and the CP deficit still grows with rpm. The NACA 4412 stands in for"
+        " APC's unpublished",
+        "section, so part of the gap may",
+        "be the polar rather than the model, and the issue's target does not apply. Nothing"
+        " was tuned.",
+    ]
+
+
+def _gap_apce_16x8(case, res):
+    b, s = res["baseline"], res["stall delay"]
+    i = int(np.argmax(np.abs(b["dct"])))
+    return [
+        "**Remaining gap.** This large, slender blade is the closest to the model's"
+        " assumptions: the",
+        f"baseline is within {np.max(np.abs(b['dcp'])):.0f} % in power everywhere and within"
+        f" {np.max(np.abs(b['dct'])):.0f} % in thrust, the largest thrust",
+        f"error at {case.exp[i, 0]:.0f} rpm, where {np.sum(b['re_st'][i] < 3e4)} of"
+        f" {b['re_st'].shape[1]} stations run below the table's lowest Re (3e4) and",
+        f"are clamped (notices = {b['notices']}). Both errors grow at the top of the rpm range (CT"
+        f" {b['dct'][-1]:+.1f} %, CP {b['dcp'][-1]:+.1f} % at",
+        f"{case.exp[-1, 0]:.0f} rpm), where the measured coefficients keep rising and the"
+        " model's level off. Snel's",
+        f"stall delay brings the mean CT error to {np.mean(s['dct']):+.1f} % and moves CP to"
+        f" {np.mean(s['dcp']):+.1f} %. With a stand-in polar",
+        "the issue's target does not apply. Nothing was tuned.",
+    ]
+
+
+def _sci(x: float) -> str:
+    """2e4, not 2e+04."""
+    mantissa, exponent = f"{x:.0e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _cl_at(alpha_deg, folder=DATA / "uiuc_da4002_9x6.75" / "sda1075_xfoil_ncrit9"):
+    """(Re, cl) at ``alpha_deg`` in the DA4002's SDA1075 polar files at Re 2e4, 3e4, 5e4, 1e5."""
+    out = []
+    for tag in ("20k", "30k", "50k", "100k"):
+        re, a, cl, _ = polar_io.read_xfoil_polar(folder / f"SDA1075_{tag}_494p.pol")
+        i = np.argsort(a)
+        out.append((re, float(np.interp(alpha_deg, a[i], cl[i]))))
+    return out
+
+
+def _gap_da4002(case, res):
+    b, s = res["baseline"], res["stall delay"]
+    half = len(case.exp) // 2
+    alpha = np.degrees(b["alpha_st"][-1])
+    r_R = np.asarray(case.rotor.r_R)
+    return [
+        "**Remaining gap.** With the blade's own section the thrust error depends strongly on rpm:",
+        f"{b['dct'][0]:+.1f} % at {case.exp[0, 0]:.0f} rpm, {b['dct'][-1]:+.1f} % at"
+        f" {case.exp[-1, 0]:.0f} rpm (mean over the lower half of the range"
+        f" {np.mean(b['dct'][:half]):+.1f} %,",
+        f"upper half {np.mean(b['dct'][half:]):+.1f} %), while the measured CT changes by only"
+        f" {100 * (case.exp[-1, 1] / case.exp[0, 1] - 1):.0f} % over the range. The polars'"
+        " lift falls steeply",
+        "at low Re (at alpha = 6 deg: "
+        + ", ".join(f"cl {cl6:.2f} at Re {_sci(re)}" for re, cl6 in _cl_at(6.0))
+        + "), and the station Re",
+        f"run from {b['re'][0]:.0f} to {b['re'][1]:.0f}: the model follows that fall, the"
+        " measured blade hardly does, which points at the",
+        "free-transition XFOIL polars below Re ~ 5e4 rather than at the blade-element"
+        " balance. Power is low by",
+        f" {-np.mean(b['dcp']):.0f} % on average. Inboard",
+        f"of r/R = 0.4 the stations run at alpha {alpha[r_R < 0.4].min():.0f}-"
+        f"{alpha[r_R < 0.4].max():.0f} deg at the top rpm, partly beyond the data (which end at"
+        " 20-25 deg; Viterna",
+        "beyond). Snel's stall delay (an option) moves the mean errors to CT"
+        f" {np.mean(s['dct']):+.1f} %, CP"
+        f" {np.mean(s['dcp']):+.1f} % but leaves the",
+        "trend with rpm. This is the rotor the issue's target is meant for, and the"
+        " target is not met; the",
+        "low-Reynolds treatment the issue asks for is the place to look. Nothing was tuned.",
+    ]
+
+
+def static_errors(case: StaticRotorCase, opts: BemtOptions) -> dict:
+    """Model CT, CP at the measured rpms and their deviation from the measurement [%]."""
+    rpm = case.exp[:, 0]
+    perf = hover_batch(_broadcast(case.rotor, len(rpm)), case.polar, jnp.asarray(rpm), None, opts)
+    ct, cp = np.asarray(perf.CT_prop), np.asarray(perf.CP_prop)
+    notices = 0
+    for v in np.asarray(perf.notices):
+        notices |= int(v)
+    return dict(
+        rpm=rpm,
+        ct=ct,
+        cp=cp,
+        dct=100 * (ct / case.exp[:, 1] - 1),
+        dcp=100 * (cp / case.exp[:, 2] - 1),
+        re=(float(np.min(perf.reynolds)), float(np.max(perf.reynolds))),
+        re_st=np.asarray(perf.reynolds),
+        alpha_st=np.asarray(perf.alpha_rad),
+        notices=notices,
+        status=int(np.max(np.asarray(perf.status))),
+    )
+
+
+def plot_static(case: StaticRotorCase, res: dict) -> None:
+    """CT and CP against rpm: the measurement and both model variants."""
+    FIG.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
+    exp = case.exp
+    labels = {"baseline": "BEMT, no corrections", "stall delay": "BEMT + Snel stall delay"}
+    for k, (col, name, sym, word) in enumerate(
+        (
+            (1, "ct", r"$C_T = T\,/\,(\rho n^2 D^4)$", "thrust"),
+            (2, "cp", r"$C_P = P\,/\,(\rho n^3 D^5)$", "power"),
+        )
+    ):
+        ax = axes[k]
+        ax.plot(exp[:, 0], exp[:, col], "ko", label="UIUC static test (measured)")
+        for (key, _), ls in zip(STATIC_OPTIONS, ("-", "--"), strict=True):
+            ax.plot(exp[:, 0], res[key][name], ls, marker=".", label=labels[key])
+        top = 1.3 * max(np.max(exp[:, col]), max(np.max(res[key][name]) for key in res))
+        ax.set(xlabel="rotor speed [rpm]", ylabel=f"{sym}  [-]", ylim=(0, top))
+        ax.set_title(f"{word} coefficient (n in rev/s, D diameter)", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    name = case.title.split(" static")[0]
+    fig.suptitle(f"{name}, static (hover) test; polar: {case.polar_label}", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(FIG / f"{case.key}_static_ct_cp.png", dpi=120)
+    plt.close(fig)
+
+
+def _summary(d: dict) -> str:
+    return (
+        f"mean |dCT| {np.mean(np.abs(d['dct'])):.1f} % (mean {np.mean(d['dct']):+.1f} %, max |dCT|"
+        f" {np.max(np.abs(d['dct'])):.1f} %), mean |dCP| {np.mean(np.abs(d['dcp'])):.1f} % (mean"
+        f" {np.mean(d['dcp']):+.1f} %, max |dCP| {np.max(np.abs(d['dcp'])):.1f} %)"
+    )
+
+
+def static_section(number: int, case: StaticRotorCase, res: dict) -> list[str]:
+    b, s = res["baseline"], res["stall delay"]
+    lines = [f"## {number}. {case.title}", "", *case.about, ""]
+    lines += [
+        "| RPM | CT meas | CT model | dCT | dCT stall delay | CP meas | CP model | dCP | "
+        "dCP stall delay |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for i, (rpm, ct, cp) in enumerate(case.exp):
+        lines.append(
+            f"| {rpm:.0f} | {ct:.4f} | {b['ct'][i]:.4f} | {b['dct'][i]:+.1f} % | "
+            f"{s['dct'][i]:+.1f} % | {cp:.4f} | {b['cp'][i]:.4f} | {b['dcp'][i]:+.1f} % | "
+            f"{s['dcp'][i]:+.1f} % |"
+        )
+    b_ok = np.mean(np.abs(b["dct"])) <= TARGET_CT and np.mean(np.abs(b["dcp"])) <= TARGET_CP
+    if case.own_polar:  # the target is only claimed for the blade's own polars
+        verdict = "met" if b_ok else "not met"
+        target = (
+            f"Issue 15's target (own polars: mean |dCT| <= 8 %, mean |dCP| <= 12 %): **{verdict}**."
+        )
+    else:
+        target = (
+            "Issue 15's target (mean |dCT| <= 8 %, mean |dCP| <= 12 %) is for rotors with"
+            " their own polars; this one uses a stand-in"
+            f" (it would be {'met' if b_ok else 'not met'})."
+        )
+    lines += [
+        "",
+        f"Baseline: {_summary(b)}.",
+        f"With stall delay: {_summary(s)}.",
+        f"Status bits {b['status']} (no failure); notices {b['notices']}. {target}",
+        "`tests/test_validation_rotors.py` holds the baseline's mean errors within 1.5 points of"
+        " these and its",
+        "max |error| below these + 1.5 points, so a model change that moves this rotor fails"
+        " there.",
+        "",
+        *case.gap(case, res),
+        "",
+        f"![{case.key}](figures/{case.key}_static_ct_cp.png)",
+        "",
+    ]
+    return lines
+
+
+def hand_written_sections() -> list[str]:
+    """Sections 5 and 6 of docs/validation.md are written by hand (not generated here): keep
+    them as they stand, between the generated sections 1-4 and the rotors of sections 7 on."""
+    path = DOCS / "validation.md"
+    text = path.read_text() if path.exists() else ""
+    start = text.find("\n## 5. ")
+    if start < 0:
+        return []
+    end = text.find("\n## 7. ", start)
+    block = text[start + 1 : end if end >= 0 else len(text)]
+    return block.rstrip("\n").split("\n") + [""]
 
 
 if __name__ == "__main__":
