@@ -1058,7 +1058,7 @@ def summary_table(doc, max_rows: int = 12) -> str:
             + ("" if c["ok"] else " (violated)")
             for c in binding
         )
-        checked = sum(c["limit"] is not None for c in limits)
+        checked = sum(c["ok"] is not None for c in limits)
         lines.append(
             f"limits of the best design: {checked} checked, "
             + (f"active: {text}" if binding else "none active")
