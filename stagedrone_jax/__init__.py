@@ -2,7 +2,8 @@
 
 Public API (one concept per module):
 - polars: :class:`Polar`, :func:`load_polar`, :func:`default_polar`
-- rotors: :class:`Rotor`, :func:`parametric_rotor`, :func:`rotor_from_uiuc_file`
+- rotors: :class:`Rotor`, :func:`parametric_rotor`, :func:`rotor_from_geometry_file` (APC PE0,
+  named columns, UIUC), :func:`rotor_from_uiuc_file`
 - hover BEMT: :func:`hover`, :func:`hover_at_thrust`, :class:`Atmosphere`, :class:`BemtOptions`
 - power curve: :func:`power_curve`
 - motors: :class:`AbstractMotor`, :class:`EfficiencyTable`, :class:`PowerTable`,
@@ -68,6 +69,7 @@ _PUBLIC = {
     "PowerTable": ("stagedrone_jax.components.motor", "PowerTable"),
     "Propulsion": ("stagedrone_jax.system.vehicle", "Propulsion"),
     "Rotor": ("stagedrone_jax.components.rotor", "Rotor"),
+    "rotor_from_geometry_file": ("stagedrone_jax.io.geometry_files", "rotor_from_geometry_file"),
     "rotor_from_uiuc_file": ("stagedrone_jax.io.geometry_files", "rotor_from_uiuc_file"),
     "RotorPerformance": ("stagedrone_jax.aero.bemt", "RotorPerformance"),
     "rotors_fit": ("stagedrone_jax.components.scaling", "rotors_fit"),

@@ -155,7 +155,7 @@ def cmd_rotor(args) -> int:
     from stagedrone_jax.components.atmosphere import Atmosphere
     from stagedrone_jax.io.builders import bemt_options, build_polar, build_rotor
     from stagedrone_jax.io.config import load_config
-    from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
+    from stagedrone_jax.io.geometry_files import rotor_from_geometry_file
     from stagedrone_jax.io.polar_files import PolarExtendedWarning, load_polar
 
     if args.stations is not None and not 4 <= args.stations <= 256:
@@ -188,12 +188,16 @@ def cmd_rotor(args) -> int:
             # the config's [atmosphere]
             base_air = {k: float(getattr(cfg.atmosphere, k)) for k in air}
         else:
-            if not (args.geometry and args.radius_m):
-                raise UserError("rotor: give CONFIG, or --geometry FILE with --radius-m")
-            if not (math.isfinite(args.radius_m) and args.radius_m > 0):
+            if not args.geometry:
+                raise UserError(
+                    "rotor: give CONFIG, or --geometry FILE (with --radius-m for a table in r/R)"
+                )
+            if args.radius_m is not None and not (
+                math.isfinite(args.radius_m) and args.radius_m > 0
+            ):
                 raise UserError(f"--radius-m = {args.radius_m}: must be finite and > 0")
             try:
-                rotor = rotor_from_uiuc_file(
+                rotor = rotor_from_geometry_file(
                     args.geometry,
                     radius_m=args.radius_m,
                     n_blades=args.blades,
@@ -601,16 +605,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--geometry",
         metavar="FILE",
-        help="UIUC blade geometry file: columns r/R [-], c/R [-], beta [deg]",
+        help="blade geometry file: APC PE0 (*-PERF.PE0), a table with named columns "
+        "(r/R or r_m / r_mm / r_in, c/R or chord_m / chord_mm / chord_in, beta_deg or "
+        "twist_deg, ...) or UIUC r/R c/R beta numbers",
     )
     r.add_argument(
-        "--radius-m", type=float, metavar="R", help="tip radius [m] (required with --geometry)"
+        "--radius-m",
+        type=float,
+        metavar="R",
+        help="tip radius [m] (with --geometry: required for a table in r/R; a PE0 file or a "
+        "table in a length unit states its own, which this must match)",
     )
     r.add_argument(
         "--blades",
         type=_positive_int,
-        default=2,
-        help="blade count [-], a whole number >= 1 (with --geometry) [default: 2]",
+        default=None,
+        help="blade count [-], a whole number >= 1 (with --geometry) [default: the file's "
+        "BLADES: line (APC PE0), else 2]",
     )
     r.add_argument(
         "--polar",

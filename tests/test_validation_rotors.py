@@ -14,7 +14,6 @@ Deters, Ananda, Dantsker & Selig; polars as stated there).
 
 from __future__ import annotations
 
-import pathlib
 import warnings
 
 import jax
@@ -25,7 +24,12 @@ from conftest import TEST_DATA
 
 from stagedrone_jax.aero.bemt import BemtOptions, hover
 from stagedrone_jax.io import polar_files as polar_io
-from stagedrone_jax.io.geometry_files import read_uiuc_geometry, rotor_from_uiuc_file
+from stagedrone_jax.io.geometry_files import (
+    read_apc_pe0,
+    read_geometry_file,
+    read_uiuc_geometry,
+    rotor_from_geometry_file,
+)
 
 MARGIN = 1.5  # percentage points
 
@@ -46,7 +50,7 @@ ROTORS = {
         measured=dict(ct_mean=-10.8, ct_max=16.4, cp_mean=-21.8, cp_max=28.3),
     ),
     "apce_16x8": dict(
-        geom=APCE_16X8 / "apce_16x8_geom_from_pe0.txt",  # APC's PE0 table, converted
+        geom=APCE_16X8 / "16x8E-PERF.PE0",  # APC's own file (radius and blades checked too)
         radius_m=0.2032,
         n_blades=2,
         static=APCE_16X8 / "apce_16x8_static_2150od.txt",
@@ -76,7 +80,9 @@ def _polar(folder):
 
 
 def _deviations(case):
-    rotor = rotor_from_uiuc_file(case["geom"], radius_m=case["radius_m"], n_blades=case["n_blades"])
+    rotor = rotor_from_geometry_file(
+        case["geom"], radius_m=case["radius_m"], n_blades=case["n_blades"]
+    )
     exp = np.loadtxt(case["static"], skiprows=1)
     n = exp.shape[0]
     rotors = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), rotor)
@@ -106,7 +112,7 @@ def test_validation_data_files_are_what_the_sources_say(name):
     """Cheap checks of the copied files (no model): the geometry reads with the project's reader,
     the static table has rpm rising and coefficients in the range a propeller has."""
     case = ROTORS[name]
-    r, c, beta = read_uiuc_geometry(case["geom"])
+    r, c, beta = read_geometry_file(case["geom"])[:3]
     assert r[0] < 0.3 and r[-1] == pytest.approx(1.0, abs=1e-9)
     assert np.all(c > 0) and np.all((beta > 0) & (beta < 60))
     exp = np.loadtxt(case["static"], skiprows=1)
@@ -118,33 +124,16 @@ def test_validation_data_files_are_what_the_sources_say(name):
     assert len(polars) >= 5
 
 
-def _read_apc_pe0(path):
-    """(station_in, chord_in, twist_deg, radius_in, blades) of an APC PE0 file: the rows of 13
-    numbers in the geometry table (columns STATION, CHORD, ..., TWIST 8th), RADIUS: and BLADES:
-    lines. Written here because the project's geometry reader takes the UIUC format only."""
-    rows, radius, blades = [], None, None
-    for line in pathlib.Path(path).read_text().splitlines():
-        tokens = line.split()
-        if len(tokens) == 13:
-            try:
-                rows.append([float(t) for t in tokens])
-            except ValueError:
-                pass
-        elif tokens[:1] == ["RADIUS:"]:
-            radius = float(tokens[1])
-        elif tokens[:1] == ["BLADES:"]:
-            blades = int(tokens[1])
-    table = np.array(rows)
-    return table[:, 0], table[:, 1], table[:, 7], radius, blades
-
-
 def test_apc_16x8_geometry_is_the_pe0_table():
-    """The converted geometry file is APC's PE0 table (r/R = station / radius, c/R = chord /
-    radius, beta = twist) at every one of its 38 stations, and the rotor is 16 in, 2 blades."""
-    st, chord, twist, radius_in, blades = _read_apc_pe0(APCE_16X8 / "16x8E-PERF.PE0")
-    assert (radius_in, blades, st.size) == (8.0, 2, 38)
-    assert ROTORS["apce_16x8"]["radius_m"] == pytest.approx(radius_in * 0.0254)
-    r, c, beta = read_uiuc_geometry(ROTORS["apce_16x8"]["geom"])
-    np.testing.assert_allclose(r, st / radius_in, atol=1e-5)
-    np.testing.assert_allclose(c, chord / radius_in, atol=1e-5)
-    np.testing.assert_allclose(beta, twist, atol=1e-4)
+    """APC's PE0 file read by the project's reader is the 16 in, 2-blade rotor of its RADIUS:
+    and BLADES: lines, and the hand conversion to the UIUC format kept beside it
+    (``apce_16x8_geom_from_pe0.txt``, r/R = station / radius, c/R = chord / radius, beta =
+    twist, 5 decimals; used by scripts/validate_bemt.py) is the same table at every one of its
+    38 stations."""
+    g = read_apc_pe0(APCE_16X8 / "16x8E-PERF.PE0")
+    assert (g.radius_m, g.n_blades, g.r_R.size) == (8.0 * 0.0254, 2, 38)
+    assert ROTORS["apce_16x8"]["radius_m"] == pytest.approx(g.radius_m)
+    r, c, beta = read_uiuc_geometry(APCE_16X8 / "apce_16x8_geom_from_pe0.txt")
+    np.testing.assert_allclose(r, g.r_R, atol=1e-5)
+    np.testing.assert_allclose(c, g.chord_R, atol=1e-5)
+    np.testing.assert_allclose(beta, g.beta_deg, atol=1e-4)

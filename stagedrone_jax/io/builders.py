@@ -18,7 +18,7 @@ from stagedrone_jax.components.polar import Polar
 from stagedrone_jax.components.rotor import Rotor, parametric_rotor
 from stagedrone_jax.io import motor_tables, pack_files
 from stagedrone_jax.io.config import Config, ConfigError
-from stagedrone_jax.io.geometry_files import rotor_from_uiuc_file
+from stagedrone_jax.io.geometry_files import rotor_from_geometry_file
 from stagedrone_jax.io.polar_files import load_polar
 from stagedrone_jax.system.design import BladeShape, PropDesign
 from stagedrone_jax.system.models import Models
@@ -37,7 +37,7 @@ def _err(cfg: Config, key: str, message: str) -> ConfigError:
 def build_rotor(cfg: Config) -> Rotor:
     r = cfg.rotor
     if r.geometry_file:
-        return rotor_from_uiuc_file(
+        return rotor_from_geometry_file(
             r.geometry_file, radius_m=r.radius_m, n_blades=r.n_blades, n_stations=r.n_stations
         )
     return parametric_rotor(
