@@ -568,60 +568,109 @@ OPTIMIZE_TOML = SMALL + (
 OPTIMIZE_OUTPUTS = ("optimize.json", "optimized.toml", "convergence.png", "manifest.json")
 
 
-def _optimize_proc(cfg, out, *extra):
-    argv = [sys.executable, "-c", READY_DRIVER, "optimize", str(cfg), "--out", str(out)]
-    return subprocess.Popen(
-        [*argv, "--no-progress", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+#: reproduce on three cases, capped: a checkpoint after each
+REPRODUCE_DRIVER = (
+    "import sys\n"
+    "from stagedrone_jax.app import reproduce\n"
+    "reproduce.CASES[:] = ['paper_7kg', 'jain2020_verification', 'm300_payload']\n"
+    "from stagedrone_jax.cli import main\n"
+    "print('ready', file=sys.stderr, flush=True)\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
 
 
-@pytest.mark.slow  # six optimize runs in fresh processes: about 2 minutes idle
-def test_sigint_at_random_moments_of_optimize_resumes_byte_identically(tmp_path):
-    """Issue 17 done-when: Ctrl-C at a random moment (imports, compilation, grid search, a chunk
-    of steps, a checkpoint write, the outputs) ends in exit 130, and the printed command
-    finishes the run with every output byte-identical to an uninterrupted run's."""
+def _files(folder) -> dict[str, bytes]:
+    """Every file under ``folder`` but the checkpoint (its bookkeeping is not an output)."""
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name not in ("checkpoint.json", "optimize_checkpoint.npz")
+    }
+
+
+def _interrupt_at_random_moments_and_resume(tmp_path, driver, argv, command, report):
+    """Run ``argv`` (with ``--out DIR`` appended) once uninterrupted, then three times with a
+    SIGINT at seeded random fractions of that run's wall time, each finished by the command
+    it prints: exit 130 without a traceback, and every output byte-identical to the
+    uninterrupted run's (figures and manifest included); ``report``, the command's main output,
+    is never vouched for by the manifest of an interrupted set. Returns how many runs the
+    signal hit and the moments."""
     import random
     import shlex
 
-    cfg = tmp_path / "opt.toml"
-    cfg.write_text(OPTIMIZE_TOML)
+    def start(out):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", driver, *argv, "--out", str(out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        assert proc.stderr.readline().strip() == "ready"
+        return proc
+
     ref = tmp_path / "ref"
     t0 = time.monotonic()
-    proc = _optimize_proc(cfg, ref)
-    assert proc.stderr.readline().strip() == "ready"
+    proc = start(ref)
     _, err = proc.communicate(timeout=600)
     wall_s = time.monotonic() - t0
     assert proc.returncode == 0, err
+    expected = _files(ref)
     rng = random.Random(20261217)  # fixed: a failure can be rerun; the moments still spread
     delays = sorted(rng.uniform(0.05, 0.95) * wall_s for _ in range(3))
     interrupted = 0
     for i, delay_s in enumerate(delays):
         out = tmp_path / f"run{i}"
-        proc = _optimize_proc(cfg, out)
-        assert proc.stderr.readline().strip() == "ready"
+        proc = start(out)
         time.sleep(delay_s)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=600)
         if proc.returncode == 0:  # finished before the signal: nothing to resume
+            assert _files(out) == expected
             continue
         interrupted += 1
         assert proc.returncode == 130, (delay_s, err)
         assert "Traceback" not in err and "Exception ignored" not in err, err
-        assert not (out / "manifest.json").exists()  # an interrupted set makes no claim
+        manifest = out / "manifest.json"  # an interrupted set claims at most its finished parts
+        claims = json.loads(manifest.read_text())["files"] if manifest.exists() else {}
+        assert report not in claims, claims
         line = [ln for ln in err.splitlines() if "continue with: " in ln]
         assert len(line) == 1, err
         resume = shlex.split(line[0].split("continue with: ", 1)[1])
-        assert resume[:2] == ["stagedrone", "optimize"] and "--resume" in resume
+        assert resume[:2] == ["stagedrone", command] and "--resume" in resume
         again = subprocess.run(
-            [sys.executable, "-c", READY_DRIVER, *resume[1:]],
+            [sys.executable, "-c", driver, *resume[1:]],
             capture_output=True,
             text=True,
             timeout=600,
         )
         assert again.returncode == 0, (delay_s, again.stderr)
-        for name in OPTIMIZE_OUTPUTS:
-            assert (out / name).read_bytes() == (ref / name).read_bytes(), (delay_s, name)
-    assert interrupted >= 2, delays  # the moments fall inside the run, not after it
+        got = _files(out)
+        assert sorted(got) == sorted(expected), delay_s
+        for name, data in expected.items():
+            assert got[name] == data, (delay_s, name)
+    return interrupted, delays
+
+
+@pytest.mark.slow  # seven optimize runs in fresh processes: about 2-3 minutes idle
+def test_sigint_at_random_moments_of_optimize_resumes_byte_identically(tmp_path):
+    """Issue 17 done-when: Ctrl-C at a random moment (imports, compilation, grid search, a chunk
+    of steps, a checkpoint write, the outputs) ends in exit 130, and the printed command
+    finishes the run with every output byte-identical to an uninterrupted run's."""
+    cfg = tmp_path / "opt.toml"
+    cfg.write_text(OPTIMIZE_TOML)
+    argv = ["optimize", str(cfg), "--no-progress"]
+    hit, delays = _interrupt_at_random_moments_and_resume(
+        tmp_path, READY_DRIVER, argv, "optimize", "optimize.json"
+    )
+    assert hit >= 2, delays  # the moments fall inside the run, not after it
+
+
+@pytest.mark.slow  # seven capped reproduce runs in fresh processes: about 3 minutes idle
+def test_sigint_at_random_moments_of_reproduce_resumes_byte_identically(tmp_path):
+    """The same for `reproduce` (three cases, a checkpoint after each): the resumed report and
+    every case's outputs are byte-identical to an uninterrupted run's."""
+    argv = ["reproduce", "--max-stages", "3", "--cases-only", "--no-progress"]
+    hit, delays = _interrupt_at_random_moments_and_resume(
+        tmp_path, REPRODUCE_DRIVER, argv, "reproduce", "REPRODUCTION.md"
+    )
+    assert hit >= 2, delays

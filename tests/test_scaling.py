@@ -249,6 +249,32 @@ def test_full_throttle_winding_closes_the_circuit_and_differentiates():
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
+FLOAT32_WINDING = """
+import jax, math
+from stagedrone_jax.components import scaling
+from stagedrone_jax.system.parts import PartsModel
+law = PartsModel.default().motor_law
+kv, ok = scaling.full_throttle_kv_rpm_per_V(law, 0.69, 22.2, 4522.7, 0.8394)
+print(kv.dtype, bool(ok), float(kv))
+"""
+
+
+def test_the_full_throttle_winding_converges_in_float32():
+    """The command line runs in float32 (JAX's default): a tolerance below its rounding once
+    refused a winding that closes (found on a design scan: 'no motor winding drives ...')."""
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-c", FLOAT32_WINDING], capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    dtype, ok, kv = run.stdout.split()
+    assert dtype == "float32" and ok == "True"
+    kv64, _ = scaling.full_throttle_kv_rpm_per_V(MOTOR, 0.69, 22.2, 4522.7, 0.8394)
+    assert float(kv) == pytest.approx(float(kv64), rel=1e-5)
+
+
 def _all_laws(x):
     """Every law as one vector function of its inputs (for gradients and transforms)."""
     T, kv, P, R, tc, F, L, n = (x[i] for i in range(8))

@@ -300,9 +300,9 @@ def full_throttle_kv_rpm_per_V(
     the root is unique; Newton from the no-load guess V / omega, 8 steps (one for the theory
     exponents). Differentiated by one Newton step from the stopped root (the implicit-function
     derivative, exact at convergence). Returns (Kv, converged): the circuit equation holds to
-    1e-9 relative. A fixed no-load margin (:func:`matched_kv_rpm_per_V`) cannot guarantee this:
-    the I R drop of a small motor at its peak torque can exceed the margin, and the sized motor
-    then does not reach the thrust it was sized for.
+    1e-9 of V (64 eps in float32). A fixed no-load margin (:func:`matched_kv_rpm_per_V`)
+    cannot guarantee this: the I R drop of a small motor at its peak torque can exceed the
+    margin, and the sized motor then does not reach the thrust it was sized for.
     """
     volts = _f(voltage_V)
     omega = _f(rpm) * RPM_TO_RAD_S
@@ -319,7 +319,10 @@ def full_throttle_kv_rpm_per_V(
         kt = jax.lax.stop_gradient(kt)
     f, df = jax.jvp(residual_V, (kt,), (jnp.ones_like(kt),))
     kt_root = kt - f / jax.lax.stop_gradient(df)  # value: one more step; gradient: -f_theta / f'
-    converged = jnp.abs(residual_V(jax.lax.stop_gradient(kt_root))) <= 1e-9 * volts
+    # the residual's terms are of the size of V: their rounding (64 eps, 8e-6 in float32) is
+    # the floor of any tolerance
+    rtol = max(1e-9, 64.0 * float(jnp.finfo(jnp.result_type(kt_root)).eps))
+    converged = jnp.abs(residual_V(jax.lax.stop_gradient(kt_root))) <= rtol * volts
     return kv_from_kt(kt_root), converged
 
 
