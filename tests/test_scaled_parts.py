@@ -1,7 +1,7 @@
 """vehicle.parts = 'scaled': the dry mass from parts sized for the take-off mass (issue 14)."""
 
 import pytest
-from conftest import SMALL_CASE_TOML
+from conftest import REPO, SMALL_CASE_TOML
 
 from stagedrone_jax.io.config import ConfigError, load_config
 
@@ -112,3 +112,20 @@ def _check_circuit_hover_columns(doc, models):
         assert by["hover_throttle_max"]["limit"] == 0.6 and by["hover_throttle_min"]["limit"] == 0.2
         assert by["hover_throttle_max"]["value"] == pytest.approx(h["hover_throttle"], rel=1e-5)
         assert by["hover_throttle_max"]["ok"] == (h["hover_throttle"] <= 0.6)
+
+
+@pytest.mark.slow  # three closure sweeps with scaled parts: about 15 s
+def test_closed_scaled_vehicle_has_an_interior_solidity_optimum():
+    """docs/closure_design_scan.md: with blade and motor mass in the model, the closed take-off
+    mass at pitch 9 deg is lower at solidity 0.06 than at both 0.04 and 0.10 (the old drift to
+    the widest blades does not pay; nor does the thinnest blade)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "closure_design_scan", REPO / "scripts" / "closure_design_scan.py"
+    )
+    scan = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(scan)
+    w = {s: scan._point(s, 9.0)["takeoff_kg"] for s in (0.04, 0.06, 0.10)}
+    assert all(v is not None for v in w.values()), w
+    assert w[0.06] < w[0.04] and w[0.06] < w[0.10], w
