@@ -47,7 +47,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from stagedrone_jax.components.atmosphere import Atmosphere
-from stagedrone_jax.components.polar import Polar, lookup
+from stagedrone_jax.components.polar import AbstractPolar
 from stagedrone_jax.components.rotor import Rotor
 from stagedrone_jax.numerics.checks import finite_nonnegative, finite_positive, require
 from stagedrone_jax.numerics.rootfind import bracketed_root
@@ -221,7 +221,7 @@ def _element(
     n_blades,
     root_cutout,
     re_scale,
-    polar: Polar,
+    polar: AbstractPolar,
     opts: BemtOptions,
     mach_scale=None,
 ):
@@ -230,7 +230,7 @@ def _element(
     ``mach_scale``: tip speed over speed of sound (only read with ``opts.compressibility``)."""
     sigma_r = n_blades * chord_R / jnp.pi
     if opts.stall_delay:
-        slope, alpha0 = _lift_line(polar, re_scale * r)
+        slope, alpha0 = _lift_line(polar, re_scale * r, r)
         f_snel = 3.0 * (chord_R / r) ** 2
         alpha_max = jnp.deg2rad(opts.stall_delay_alpha_max_deg)
 
@@ -241,7 +241,7 @@ def _element(
         alpha = theta - phi
         # local speed; Re only needs it approximately inside the residual (a' from no-swirl)
         u_over = r / jnp.maximum(c, 1e-6)
-        cl, cd = lookup(polar, alpha, re_scale * u_over)
+        cl, cd = polar.at_station(alpha, re_scale * u_over, r)
         if opts.stall_delay:
             a = jnp.abs(jnp.mod(alpha + jnp.pi, 2.0 * jnp.pi) - jnp.pi)
             taper = jnp.where(
@@ -302,12 +302,15 @@ def _element(
     return blended | dict(ok=ok)
 
 
-def _lift_line(polar: Polar, re):
+def _lift_line(polar: AbstractPolar, re, r_R):
     """(slope per rad, zero-lift angle [rad]) of a least-squares line through the table's lift
-    over alpha = -5..5 deg (11 points) at Reynolds number ``re``: the linear region, as
-    AirfoilPrep.py's ``correction3D`` (alpha_linear_min/max = -5, 5 deg). No gradient."""
+    over alpha = -5..5 deg (11 points) at Reynolds number ``re`` and station ``r_R`` (the
+    station's blended section): the linear region, as AirfoilPrep.py's ``correction3D``
+    (alpha_linear_min/max = -5, 5 deg). No gradient."""
     a = jnp.deg2rad(jnp.linspace(-5.0, 5.0, 11))
-    cl, _ = lookup(polar, a, jnp.full_like(a, jax.lax.stop_gradient(re)))
+    cl, _ = polar.at_station(
+        a, jnp.full_like(a, jax.lax.stop_gradient(re)), jax.lax.stop_gradient(r_R)
+    )
     a_mean = jnp.mean(a)
     slope = jnp.sum((a - a_mean) * (cl - jnp.mean(cl))) / jnp.sum((a - a_mean) ** 2)
     slope = jnp.where(jnp.abs(slope) > 1e-6, slope, 1e-6)
@@ -402,25 +405,19 @@ def _scan_brackets(residual, lo, hi, g_lo, g_hi, positive, n_scan: int) -> dict:
     )
 
 
-def table_range_status(polar: Polar, alpha_rad, re) -> Array:
+def table_range_status(polar: AbstractPolar, alpha_rad, re, r_R=None) -> Array:
     """RE_BELOW_TABLE / RE_ABOVE_TABLE / ALPHA_OUTSIDE_DATA bits (int32 scalar) for stations
-    at ``alpha_rad``, Reynolds number ``re``: Re outside the table's range (clamped by the
-    lookup; a single-Re table counts as Re-independent and sets neither), alpha outside the
-    range its data cover (:attr:`Polar.alpha_data_lo_rad` .. ``alpha_data_hi_rad``; the full
-    circle unless a reader extended partial data). Notices only; no gradient."""
-    alpha_rad = jax.lax.stop_gradient(jnp.asarray(alpha_rad))
+    at ``alpha_rad``, Reynolds number ``re`` and r/R ``r_R`` (read by a sectioned polar only,
+    where each station is judged by the sections it blends; default r/R = 0, the root): Re
+    outside the table's range (clamped by the lookup; a single-Re table counts as
+    Re-independent and sets neither), alpha outside the range its data cover
+    (:attr:`Polar.alpha_data_lo_rad` .. ``alpha_data_hi_rad``; the full circle unless a reader
+    extended partial data). Notices only; no gradient."""
+    r_R = jnp.zeros(()) if r_R is None else r_R
+    below, above, outside = polar.range_flags(alpha_rad, re, r_R)
     status = jnp.zeros((), jnp.int32)
-    if polar.n_re > 1:
-        log_re = jnp.log10(jnp.maximum(jax.lax.stop_gradient(jnp.asarray(re)), 1.0))
-        lo = polar.log10_re_min
-        hi = lo + polar.dlog10_re * (polar.n_re - 1)
-        slack = 1e-9 * polar.dlog10_re
-        below = jnp.any(log_re < lo - slack)
-        above = jnp.any(log_re > hi + slack)
-        status = status | jnp.where(below, int(RotorStatus.RE_BELOW_TABLE), 0)
-        status = status | jnp.where(above, int(RotorStatus.RE_ABOVE_TABLE), 0)
-    wrapped = jnp.mod(alpha_rad + jnp.pi, 2.0 * jnp.pi) - jnp.pi
-    outside = (wrapped < polar.alpha_data_lo_rad) | (wrapped > polar.alpha_data_hi_rad)
+    status = status | jnp.where(jnp.any(below), int(RotorStatus.RE_BELOW_TABLE), 0)
+    status = status | jnp.where(jnp.any(above), int(RotorStatus.RE_ABOVE_TABLE), 0)
     status = status | jnp.where(jnp.any(outside), int(RotorStatus.ALPHA_OUTSIDE_DATA), 0)
     return status.astype(jnp.int32)
 
@@ -436,7 +433,7 @@ def checked_radius(rotor: Rotor) -> Rotor:
 
 def hover(
     rotor: Rotor,
-    polar: Polar,
+    polar: AbstractPolar,
     rpm,
     atmosphere: Atmosphere | None = None,
     options: BemtOptions | None = None,
@@ -481,7 +478,7 @@ def hover(
     status = jnp.where(jnp.all(el["ok"]), 0, int(RotorStatus.INFLOW_NOT_BRACKETED))
     status = status | jnp.where(C_T > 0, 0, int(RotorStatus.NO_THRUST))
     status = status | jnp.where(jnp.all(el["converged"]), 0, int(RotorStatus.NOT_CONVERGED))
-    notices = table_range_status(polar, el["alpha"], el["re_lookup"])
+    notices = table_range_status(polar, el["alpha"], el["re_lookup"], rotor.r_R)
     # the element Mach numbers, from the local speed the loads use (U = r (1 - a') / cos phi)
     pos = re_scale > 0
     u_local = jnp.where(pos, el["re"] / jnp.where(pos, re_scale, 1.0), 0.0)  # U over Omega R
@@ -515,7 +512,7 @@ def hover(
 
 def hover_at_thrust(
     rotor: Rotor,
-    polar: Polar,
+    polar: AbstractPolar,
     thrust_N,
     atmosphere: Atmosphere | None = None,
     options: BemtOptions | None = None,

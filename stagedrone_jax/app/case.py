@@ -588,7 +588,7 @@ def _constraints(cfg, models, r, bi: int, sized=None) -> list[dict]:
     # the polar's own maximum lift at the Reynolds number of the 0.75 R station in hover
     chord = sigma * math.pi * radius / float(rot.n_blades)
     re75 = rho * 0.75 * float(omega[0]) * radius * chord / float(atm.viscosity_Pa_s)
-    pol = models.polar
+    pol = models.polar.polar_at(0.75)  # the section at 0.75 R (a plain Polar: itself)
     cl = np.asarray(pol.cl, float)
     row = int(
         np.clip(

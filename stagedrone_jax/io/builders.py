@@ -14,10 +14,11 @@ from stagedrone_jax.components import motor as motor_mod
 from stagedrone_jax.components import pack as battery_mod
 from stagedrone_jax.components.atmosphere import Atmosphere
 from stagedrone_jax.components.losses import Losses
-from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.polar import AbstractPolar, Polar, SectionedPolar
 from stagedrone_jax.components.rotor import Rotor, parametric_rotor
 from stagedrone_jax.io import motor_tables, pack_files
 from stagedrone_jax.io.config import Config, ConfigError
+from stagedrone_jax.io.config.case_sections import MAX_SECTIONS
 from stagedrone_jax.io.geometry_files import rotor_from_geometry_file
 from stagedrone_jax.io.polar_files import load_polar
 from stagedrone_jax.system.design import BladeShape, PropDesign
@@ -53,11 +54,55 @@ def build_rotor(cfg: Config) -> Rotor:
     )
 
 
-def build_polar(cfg: Config) -> Polar:
+def _section_specs(cfg: Config) -> list[tuple[str, float | None, str]]:
+    """[(config key of the airfoil, r/R or None, airfoil spec)] of the blade's sections:
+    ``rotor.section_K_*`` when given (checked: in pairs, numbered from 1 without gaps, r/R
+    strictly increasing; each r/R's range [0, 1] is the schema's), else ``rotor.airfoil``."""
+    r = cfg.rotor
+    given = []
+    for k in range(1, MAX_SECTIONS + 1):
+        pos = getattr(r, f"section_{k}_r_over_R")
+        foil = getattr(r, f"section_{k}_airfoil")
+        if pos is None and foil is None:
+            continue
+        if pos is None or foil is None:
+            have, missing = ("airfoil", "r_over_R") if pos is None else ("r_over_R", "airfoil")
+            raise _err(
+                cfg,
+                f"rotor.section_{k}_{missing}",
+                f"rotor.section_{k}_{have} is given but rotor.section_{k}_{missing} is "
+                f"missing: a section needs both its r/R and its airfoil",
+            )
+        given.append((k, pos, foil))
+    if not given:
+        return [("rotor.airfoil", None, r.airfoil)]
+    numbers = [k for k, _, _ in given]
+    if numbers != list(range(1, len(given) + 1)):
+        first_gap = next(n for n, k in enumerate(numbers, start=1) if n != k)
+        raise _err(
+            cfg,
+            f"rotor.section_{numbers[first_gap - 1]}_r_over_R",
+            f"rotor sections are numbered {numbers}: number them 1, 2, ... without gaps "
+            f"(rotor.section_{first_gap}_* is missing)",
+        )
+    for (k0, p0, _), (k1, p1, _) in zip(given, given[1:], strict=False):
+        if not p1 > p0:
+            raise _err(
+                cfg,
+                f"rotor.section_{k1}_r_over_R",
+                f"rotor.section_{k1}_r_over_R = {p1:g} is out of range: allowed "
+                f"(rotor.section_{k0}_r_over_R = {p0:g}, 1] (section r/R strictly increasing "
+                "from root to tip)",
+            )
+    return [(f"rotor.section_{k}_airfoil", pos, foil) for k, pos, foil in given]
+
+
+def _one_polar(cfg: Config, key: str, spec: str) -> Polar:
+    """The polar ``spec`` of config key ``key``, with ``rotor.cd_offset`` applied."""
     try:
-        polar = load_polar(cfg.rotor.airfoil)
+        polar = load_polar(spec)
     except ValueError as exc:  # includes PolarFileError
-        raise _err(cfg, "rotor.airfoil", f"rotor.airfoil = {cfg.rotor.airfoil!r}: {exc}") from None
+        raise _err(cfg, key, f"{key} = {spec!r}: {exc}") from None
     if cfg.rotor.cd_offset:
         lowest = float(np.min(np.asarray(polar.cd)))
         if lowest + cfg.rotor.cd_offset < 0:
@@ -65,11 +110,23 @@ def build_polar(cfg: Config) -> Polar:
                 cfg,
                 "rotor.cd_offset",
                 f"rotor.cd_offset = {cfg.rotor.cd_offset:g}: makes the drag of polar "
-                f"{cfg.rotor.airfoil!r} negative (its smallest cd is {lowest:g}); allowed: "
+                f"{spec!r} negative (its smallest cd is {lowest:g}); allowed: "
                 f">= {-lowest:g} for this polar",
             )
         polar = polar.with_cd_offset(cfg.rotor.cd_offset)
     return polar
+
+
+def build_polar(cfg: Config) -> AbstractPolar:
+    """The blade's section polar: ``rotor.airfoil`` (or one ``rotor.section_1_*``) as a
+    :class:`Polar`, exactly as before sections existed; two or more ``rotor.section_K_*`` as a
+    :class:`SectionedPolar` blended linearly in r/R between the sections (each section's
+    airfoil is anything ``rotor.airfoil`` accepts; ``rotor.cd_offset`` applies to every one)."""
+    specs = _section_specs(cfg)
+    polars = [_one_polar(cfg, key, spec) for key, _, spec in specs]
+    if len(polars) == 1:
+        return polars[0]
+    return SectionedPolar.from_polars([pos for _, pos, _ in specs], polars)
 
 
 def constant_efficiency(motor) -> float:

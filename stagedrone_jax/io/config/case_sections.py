@@ -22,12 +22,49 @@ __all__ = [
     "BatteryConfig",
     "MissionConfig",
     "NO_GEOMETRY",
+    "MAX_SECTIONS",
 ]
 
 NO_GEOMETRY: Condition = ("geometry_file", (None,))
 """Condition of the parametric-blade keys of ``[rotor]``: no ``geometry_file`` given."""
+MAX_SECTIONS = 4
+"""How many spanwise airfoil sections ``[rotor]`` takes (``section_1_*`` .. ``section_4_*``)."""
+NO_SECTIONS: Condition = ("section_1_airfoil", (None,))
+"""Condition of ``rotor.airfoil``: no spanwise sections given."""
 TABLE_MODELS = ("efficiency_table", "power_table")
 """The ``motor.model`` values that read ``motor.table_file``."""
+
+
+def _section_r_over_R(k: int):
+    """``rotor.section_K_r_over_R``: where section K sits on the blade."""
+    first = (
+        "Spanwise sections (give them from root to tip, numbered from 1, each with its r/R and "
+        "its airfoil; instead of rotor.airfoil): r/R of section 1. Stations inboard of the first "
+        "section use it, stations outboard of the last use the last, and between two sections "
+        "cl and cd are blended linearly in r/R (docs/design.md, 'Spanwise sections')."
+    )
+    return key(
+        None,
+        unit="-",
+        doc=first if k == 1 else f"r/R of section {k} (greater than that of section {k - 1}).",
+        min=0.0,
+        max=1.0,
+        range_note="" if k == 1 else f"> rotor.section_{k - 1}_r_over_R",
+        requirement="optional (with its airfoil)",
+    )
+
+
+def _section_airfoil(k: int):
+    """``rotor.section_K_airfoil``: section K's polar."""
+    return key(
+        None,
+        doc=(
+            f"Airfoil of section {k}: anything rotor.airfoil accepts (a builtin polar name, or "
+            "a path to a polar file or directory, relative to the config file)."
+        ),
+        path=True,
+        requirement="optional (with its r/R)",
+    )
 
 
 @dataclass(frozen=True)
@@ -224,10 +261,20 @@ class RotorConfig:
         "naca0012",
         doc=(
             "A builtin polar name, or a path to a polar file or directory (relative to the config "
-            "file)."
+            "file), for the whole blade; for airfoils that change along the span give "
+            "section_1_r_over_R / section_1_airfoil, ... instead."
         ),
         path=True,
+        when=NO_SECTIONS,
     )
+    section_1_r_over_R: float | None = _section_r_over_R(1)
+    section_1_airfoil: str | None = _section_airfoil(1)
+    section_2_r_over_R: float | None = _section_r_over_R(2)
+    section_2_airfoil: str | None = _section_airfoil(2)
+    section_3_r_over_R: float | None = _section_r_over_R(3)
+    section_3_airfoil: str | None = _section_airfoil(3)
+    section_4_r_over_R: float | None = _section_r_over_R(4)
+    section_4_airfoil: str | None = _section_airfoil(4)
     cd_offset: float = key(
         0.0,
         unit="-",
