@@ -19,8 +19,10 @@ import pathlib
 import sys
 import time
 
+import jax
 import matplotlib
 
+jax.config.update("jax_enable_x64", True)  # float64, as the command line runs
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -219,11 +221,10 @@ def main() -> int:
         "solidity and pitch, not on a box bound. This is a scan of the plain sweep, not the",
         "optimiser: `stagedrone optimize` does not take closure or scaled parts yet (issue 14",
         "item 5), so the co-design's own answer on this model is still to come. The blade law",
-        "is fitted to solid APC",
-        "props; hollow or foam-core carbon blades are lighter and would move the optimum to",
-        "wider blades. Where the grid shows 'rotor model failed' (low pitch at solidity >= 0.08)",
-        "the BEMT's residual check fails at some thrust of the power curve in float32 (the",
-        "command line's precision): a model failure flagged, not a design limit.",
+        "is fitted to solid APC props; hollow or foam-core carbon blades are lighter and would",
+        "move the optimum to wider blades. Computed in float64, as the command line runs (in",
+        "float32 the BEMT's residual check flags a few low-pitch points as 'rotor model failed':",
+        "the root's rounding on a steep stall edge, not a design limit).",
         "",
         f"Scan wall time {wall_s:.0f} s ({len(rows)} points) on this machine.",
         "",

@@ -260,8 +260,9 @@ print(kv.dtype, bool(ok), float(kv))
 
 
 def test_the_full_throttle_winding_converges_in_float32():
-    """The command line runs in float32 (JAX's default): a tolerance below its rounding once
-    refused a winding that closes (found on a design scan: 'no motor winding drives ...')."""
+    """The Python API runs in float32 unless x64 is enabled (JAX's default; the command line
+    enables it): a tolerance below float32 rounding once refused a winding that closes (found by
+    a design scan run in-process: 'no motor winding drives ...')."""
     import subprocess
     import sys
 
