@@ -31,7 +31,7 @@ from jax import Array
 
 from stagedrone_jax.aero.bemt import BemtOptions, RotorStatus, checked_radius, hover
 from stagedrone_jax.components.atmosphere import Atmosphere
-from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.polar import AbstractPolar
 from stagedrone_jax.components.rotor import Rotor
 from stagedrone_jax.numerics.checks import finite_positive, require, require_ordered
 
@@ -136,7 +136,7 @@ def _spd_solve(A, B):
 
 def power_curve(
     rotor: Rotor,
-    polar: Polar,
+    polar: AbstractPolar,
     thrust_lo_N,
     thrust_hi_N,
     atmosphere: Atmosphere | None = None,

@@ -64,7 +64,7 @@ from jax import Array
 from stagedrone_jax.aero.bemt import BemtOptions, hover_at_thrust
 from stagedrone_jax.components.atmosphere import Atmosphere
 from stagedrone_jax.components.motor import CircuitMotor
-from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.polar import AbstractPolar
 from stagedrone_jax.numerics.units import G0
 from stagedrone_jax.system.design import BladeShape, PropDesign, rotor_of
 
@@ -173,7 +173,7 @@ class CalibrationModel(eqx.Module):
 
     design: PropDesign
     shape: BladeShape
-    polar: Polar
+    polar: AbstractPolar
     atmosphere: Atmosphere
     options: BemtOptions
     cd_offset: Array

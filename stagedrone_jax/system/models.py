@@ -10,7 +10,7 @@ from stagedrone_jax.components.atmosphere import Atmosphere
 from stagedrone_jax.components.losses import Losses
 from stagedrone_jax.components.motor import AbstractMotor
 from stagedrone_jax.components.pack import AbstractPackModel
-from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.polar import AbstractPolar
 from stagedrone_jax.components.rotor import Rotor
 from stagedrone_jax.numerics.units import G0
 from stagedrone_jax.system.vehicle import Propulsion, Vehicle
@@ -23,7 +23,7 @@ class Models(eqx.Module):
     loss/hardware options, all off by default)."""
 
     rotor: Rotor
-    polar: Polar
+    polar: AbstractPolar
     atmosphere: Atmosphere
     options: BemtOptions
     vehicle: Vehicle

@@ -29,7 +29,7 @@ from jax import Array
 
 from stagedrone_jax.aero.bemt import BemtOptions, hover_at_thrust
 from stagedrone_jax.components.atmosphere import Atmosphere
-from stagedrone_jax.components.polar import Polar
+from stagedrone_jax.components.polar import AbstractPolar
 from stagedrone_jax.components.rotor import Rotor
 from stagedrone_jax.components.scaling import (
     BladeMassModel,
@@ -116,7 +116,7 @@ class SizedParts(eqx.Module):
 def size_parts(
     parts: PartsModel,
     rotor: Rotor,
-    polar: Polar,
+    polar: AbstractPolar,
     max_takeoff_mass_kg,
     n_rotors,
     voltage_V,
