@@ -33,8 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stagedrone_jax.aero.bemt import FAILURE_BITS, NOTICE_BITS, RotorStatus
-from stagedrone_jax.app.case import _ROTOR_NOTICES
+from stagedrone_jax.aero.bemt import FAILURE_BITS, NOTICE_BITS, NOTICE_TEXT, RotorStatus
 from stagedrone_jax.components.motor import CircuitMotor
 from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import load_config
@@ -84,13 +83,13 @@ def test_every_stage_bit_has_a_reason_and_every_reason_a_bit():
 def test_every_rotor_bit_is_a_failure_or_a_notice_and_reaches_the_user():
     """RotorStatus bits are either failures (FAILURE_BITS, NO_THRUST) or notices (NOTICE_BITS),
     never both; each failure bit of a power curve becomes a named StageStatus reason of the sweep
-    (finish_status), and each notice bit has a warning text (app/case.py ``_ROTOR_NOTICES``)."""
+    (finish_status), and each notice bit has a warning text (aero/bemt.py ``NOTICE_TEXT``)."""
     bits = _bits(RotorStatus)
     failure = FAILURE_BITS | int(RotorStatus.NO_THRUST)
     assert failure & NOTICE_BITS == 0
     assert failure | NOTICE_BITS == sum(int(b) for b in bits)  # every bit is classified
-    assert set(_ROTOR_NOTICES) == {b for b in bits if int(b) & NOTICE_BITS}
-    texts = list(_ROTOR_NOTICES.values())
+    assert set(NOTICE_TEXT) == {b for b in bits if int(b) & NOTICE_BITS}
+    texts = list(NOTICE_TEXT.values())
     assert all(t.strip() for t in texts) and len(set(texts)) == len(texts)
     vehicle = types.SimpleNamespace(battery_budget_kg=1.0)  # finish_status reads only these
     for b in bits:
