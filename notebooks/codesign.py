@@ -260,8 +260,9 @@ print("d packs / d logit:", np.round(GRAD[5 : 5 + N_GRAD], 5).tolist(), "kg")
 #
 # One lane per (stage count I, starting point): the first start is the paper's propeller, the
 # others are random points in the box; every lane starts from the uniform split. Each step
-# evaluates value and gradient of (objective + penalty x squared constraint violations) for all
-# lanes in one vmapped, compiled call; the penalty grows geometrically over the run and the
+# evaluates value and gradient of an augmented Lagrangian (objective + multiplier and penalty
+# terms of the constraints) for all lanes in one vmapped, compiled call; the multipliers are
+# updated every few steps, the penalty is raised only where the violation stalls, and the
 # design is kept inside its box by projection. A lane's result is the best *strictly feasible*
 # iterate it visited (the same feasibility test as the grid search below).
 

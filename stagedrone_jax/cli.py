@@ -834,11 +834,13 @@ def build_parser() -> argparse.ArgumentParser:
     op = sub.add_parser(
         "optimize",
         help="co-design propeller and per-stage allocation for every stage count (gradients)",
-        description="Gradient-based co-design (optax, exact gradients): propeller radius, "
-        "solidity, twist, pitch and the per-stage allocation, for every stage count at once, "
-        "with constraints (frame radius, tip Mach, stall, motor limits, pack range) and a grid "
-        "search as proof. Settings in the config's [optimize] section. Writes optimize.json, "
-        "optimized.toml (a config `stagedrone sweep` accepts) and convergence.png.",
+        description="Gradient-based co-design (augmented Lagrangian with Adam inside, exact "
+        "gradients): propeller radius, solidity, twist, pitch and the per-stage allocation, for "
+        "every stage count at once, with constraints (frame radius, tip Mach, stall, motor "
+        "limits, pack range) and a grid search as proof; a design variable that ends at a box "
+        "bound is named on stderr. Settings in the config's [optimize] section. Writes "
+        "optimize.json, optimized.toml (a config `stagedrone sweep` accepts, re-running "
+        "feasibly) and convergence.png.",
     )
     op.add_argument("config", help="TOML config (parametric rotor)")
     op.add_argument("--out", required=True, help="output folder")

@@ -16,14 +16,17 @@ import numpy as np
 import pytest
 
 from stagedrone_jax.analyses import codesign as cd
+from stagedrone_jax.analyses.case import evaluate_allocation, to_numpy
 from stagedrone_jax.analyses.design_sweep import sweep_design
 from stagedrone_jax.app import optimize as optimize_app
 from stagedrone_jax.app.case import run_case
 from stagedrone_jax.app.reproduce import CONFIG_DIR
 from stagedrone_jax.cli import main
-from stagedrone_jax.io.builders import build_models, design_from_config
+from stagedrone_jax.io.builders import build_models, build_models_and_parts, design_from_config
 from stagedrone_jax.io.config import config_to_toml, load_config
+from stagedrone_jax.io.problem_builders import problem_from_config
 from stagedrone_jax.system.design import PropDesign
+from stagedrone_jax.system.staging import exceeds_limit
 
 I_MAX = 4
 TARGET_H = 1.5
@@ -161,6 +164,32 @@ def test_optimizer_meets_or_beats_grid_and_baseline(optimize_run):
     assert set(opt["constraints"]) == set(cd.CONSTRAINT_NAMES)
     assert (out / "convergence.png").stat().st_size > 0
     assert abs(sum(opt["durations_min"]) - TARGET_H * 60) < 1e-6
+    # the best design's largest constraint violation is within the shared tolerance
+    assert max(c["g"] for c in opt["constraints"].values()) <= cd.FEASIBILITY_TOL
+    # augmented Lagrangian multipliers: one per constraint but the radius (a box bound), >= 0,
+    # and (complementary slackness) a constraint far from its limit carries none
+    for name, c in opt["constraints"].items():
+        lam = c["multiplier"]
+        assert (lam is None) == (name == "radius")
+        if lam is not None:
+            assert lam >= 0.0
+            if c["g"] < -0.05:
+                assert lam == 0.0, name
+
+
+def test_multipliers_of_masked_stages_stay_zero(optimize_run):
+    """Every lane of the run (its checkpoint): the multipliers of the stages beyond the lane's
+    stage count stay exactly 0, all are >= 0, the penalty never fell below its start."""
+    _, out, _ = optimize_run
+    with np.load(out / optimize_app.CHECKPOINT_NAME) as z:
+        lam, lanes, mu = z["codesign_multipliers"], z["codesign_n_lane"], z["codesign_penalty"]
+    i_max, n_s = CFG.optimize.max_stages, len(cd.STAGE_CONSTRAINTS)
+    assert lam.shape == (len(lanes), i_max * n_s + 1)
+    assert sorted(set(lanes.tolist())) == list(range(1, i_max + 1))
+    for row, n in zip(lam, lanes, strict=True):
+        stage = row[:-1].reshape(i_max, n_s)
+        assert np.all(stage[n:] == 0.0) and np.all(row >= 0.0)
+    assert np.all(mu >= cd.OptimizerSettings().mu_start)
 
 
 def test_optimized_toml_is_confirmed_by_sweep(optimize_run):
@@ -172,9 +201,56 @@ def test_optimized_toml_is_confirmed_by_sweep(optimize_run):
     assert res["stage_counts"] == [opt["stages"]]
     np.testing.assert_allclose(res["total_battery_mass_kg"][0], opt["total_battery_mass_kg"], 2e-6)
     np.testing.assert_allclose(res["endurance_min"][0], opt["endurance_min"], 2e-6)
+    # optimized.toml holds the optimiser's design to the last bit (the JSON's 7 digits once put
+    # a budget-active design 3e-9 over its budget in the sweep): the sweep re-evaluates the very
+    # design the optimiser called feasible, far inside the shared tolerance
+    cfg_path, _, _ = optimize_run
+    problem = problem_from_config(load_config(cfg_path))
+    with np.load(out / optimize_app.CHECKPOINT_NAME) as z:
+        data = {k: z[k] for k in z.files}
+    result = optimize_app._result_from(data, "codesign", False)
+    dv, zz = optimize_app.per_stage_best(problem, result)
+    k = opt["stages"] - 1
+    rotor = cfg.rotor
+    assert [rotor.radius_m, rotor.solidity, rotor.twist_deg, rotor.pitch_075_deg] == list(dv[k])
+    counts = jnp.arange(1, problem.max_stages + 1)
+    ev = cd.evaluate_lanes(problem, jnp.asarray(dv), jnp.asarray(zz), counts)
+    exact = float(ev.total_battery_mass_kg[k])
+    # what run_case computes, before its JSON rounds it to 7 digits
+    models, _ = build_models_and_parts(cfg)
+    dur_h = np.asarray(cfg.mission.durations_min, float) / 60.0
+    swept = to_numpy(evaluate_allocation(models, dur_h, sizing=cfg.mission.sizing))
+    np.testing.assert_allclose(float(swept["total"]), exact, rtol=1e-12)
+    assert int(swept["status"]) == 0
+    budget = float(MODELS.vehicle.battery_budget_kg)
+    assert not bool(exceeds_limit(float(swept["total"]), budget))
+    assert bool(cd.is_feasible(np.asarray(ev.g)[k], int(np.asarray(ev.status)[k])))
 
 
-def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, monkeypatch):
+def test_bound_warning_names_the_variable_the_bound_and_the_config_key():
+    box = {"radius_m": [0.15, 0.3], "solidity": [0.05, 0.25], "twist_deg": [0.0, 25.0]}
+    box["pitch_075_deg"] = [2.0, 25.0]
+    design = {"radius_m": 0.3, "solidity": 0.05, "twist_deg": 12.5, "pitch_075_deg": 25.0}
+    at = {"radius_m": "upper", "solidity": "lower", "twist_deg": None, "pitch_075_deg": "upper"}
+    doc = {"box": box, "optimized": {"design": design, "design_at_bound": at}}
+    cfg = dataclasses.replace(
+        CFG, optimize=dataclasses.replace(CFG.optimize, max_radius_m=None, min_radius_m=0.15)
+    )
+    lines = optimize_app.bound_warnings(cfg, doc)
+    assert len(lines) == 3 and all(x.startswith("warning: ") for x in lines)
+    radius, solidity, pitch = lines
+    assert "radius_m = 0.3 " in radius and "upper bound 0.3 " in radius
+    assert "rotor.radius_m" in radius and "optimize.max_radius_m unset" in radius
+    assert "solidity = 0.05 " in solidity and "lower bound 0.05 " in solidity
+    assert "optimize.solidity_range[0]" in solidity
+    assert "pitch_075_deg = 25 " in pitch and "optimize.pitch_range_deg[1]" in pitch
+    cfg = dataclasses.replace(cfg, optimize=dataclasses.replace(cfg.optimize, max_radius_m=0.3))
+    assert "(set by optimize.max_radius_m)" in optimize_app.bound_warnings(cfg, doc)[0]
+    doc["optimized"]["design_at_bound"] = dict.fromkeys(at)
+    assert optimize_app.bound_warnings(cfg, doc) == []
+
+
+def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, monkeypatch, capsys):
     cfg_path, _, doc = optimize_run
     out = tmp_path / "out"
     real_save = optimize_app._save_checkpoint
@@ -196,6 +272,12 @@ def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, mo
     again = json.loads((out / "optimize.json").read_text())
     assert again["optimized"] == doc["optimized"]
     assert again["grid_best"] == doc["grid_best"]
+    # one console warning per design variable at a box bound, naming the bound
+    err = capsys.readouterr().err
+    at = {k: v for k, v in again["optimized"]["design_at_bound"].items() if v is not None}
+    assert len(again["warnings"]) == len(at)
+    for line, (name, which) in zip(again["warnings"], at.items(), strict=True):
+        assert line in err and f"optimized {name} = " in line and f"its {which} bound" in line
 
 
 @pytest.mark.slow

@@ -22,6 +22,8 @@ from stagedrone_jax.analyses.codesign import (
     ACTIVE_TOL,
     CONSTRAINT_NAMES,
     DESIGN_NAMES,
+    FEASIBILITY_TOL,
+    STAGE_CONSTRAINTS,
     CodesignProblem,
     CodesignResult,
     OptimizerSettings,
@@ -32,6 +34,7 @@ from stagedrone_jax.analyses.codesign import (
     evaluate_lanes,
     grid_search,
     initial_state,
+    n_multipliers,
     optimize,
 )
 from stagedrone_jax.app.plots import new_figure
@@ -87,7 +90,8 @@ def entry_dict(problem: CodesignProblem, ev_i, design_vec, n_stages: int) -> dic
         "motor_thrust": float(problem.models.motor.max_thrust_N),
         "pack_capacity_min": float(problem.models.pack.capacity_range_mAh[0]),
         "pack_capacity_max": float(problem.models.pack.capacity_range_mAh[1]),
-        "battery_budget": float(problem.models.vehicle.battery_budget_kg),
+        "battery_budget": float(problem.models.vehicle.battery_budget_kg)
+        - float(problem.models.losses.rack_mass_kg),  # the budget the sweep checks
     }
     cap = np.asarray(ev_i.capacity_mAh)[:n]
     values = {
@@ -107,7 +111,7 @@ def entry_dict(problem: CodesignProblem, ev_i, design_vec, n_stages: int) -> dic
             "limit": _num(limits[name]),
             "g": _num(g[k]),
             "active": bool(g[k] >= -ACTIVE_TOL),
-            "violated": bool(g[k] > 0.0),
+            "violated": bool(g[k] > FEASIBILITY_TOL),
         }
         for k, name in enumerate(CONSTRAINT_NAMES)
     }
@@ -267,6 +271,8 @@ def _check_arrays(path, data: dict, problem: CodesignProblem, settings, phases) 
             need(f"{name}_best_design", (m, 4))
             need(f"{name}_best_logits", (m, n))
             need(f"{name}_n_evaluations", (), "iu")
+            need(f"{name}_multipliers", (m, n_multipliers(problem)))
+            need(f"{name}_penalty", (m,))
             steps = need(f"{name}_hist_obj", None).shape
             if len(steps) != 2 or steps[1] != m:
                 raise bad(f"{name}_hist_obj", f"has shape {steps}, expected (steps, {m})")
@@ -443,6 +449,8 @@ def run_optimize(cfg, out_dir, *, resume: bool = False, progress: bool = True) -
                     f"{name}_hist_obj": np.asarray(res.history_obj),
                     f"{name}_hist_viol": np.asarray(res.history_violation),
                     f"{name}_n_evaluations": np.asarray(res.n_evaluations),
+                    f"{name}_multipliers": np.asarray(res.multipliers),
+                    f"{name}_penalty": np.asarray(res.penalty),
                 }
             )
             _save_checkpoint(ckpt, data)
@@ -454,10 +462,11 @@ def run_optimize(cfg, out_dir, *, resume: bool = False, progress: bool = True) -
     doc = build_document(cfg, problem, data, results)
     best = doc["optimized"]
     if best["feasible"]:
+        design_exact, durations_exact = exact_best(problem, results["codesign"], best["stages"])
         toml_cfg = optimized_config(
             cfg,
-            [best["design"][k] for k in DESIGN_NAMES],
-            best["durations_min"],
+            design_exact,
+            durations_exact,
             note=(
                 f"Optimised {doc['objective']}: {best[doc['objective']]} "
                 f"(baseline {doc['baseline'][doc['objective']]}); see optimize.json."
@@ -480,7 +489,81 @@ def run_optimize(cfg, out_dir, *, resume: bool = False, progress: bool = True) -
     plot_convergence(problem, results, out_dir / "convergence.png", doc)
     written += ["optimize.json", "convergence.png"]
     write_manifest(out_dir, "optimize", config_hash, written)
+    for line in doc["warnings"]:
+        print(line, file=sys.stderr)
     return doc
+
+
+def exact_best(problem: CodesignProblem, result: CodesignResult, n_stages: int):
+    """(design vector, stage durations [min]) of the best lane with ``n_stages`` stages, at full
+    precision: ``optimized.toml`` must hold the very design the optimiser found feasible (the
+    JSON rounds the design to 7 digits: a rounded design is another design, which can cross a
+    limit the optimum touches by far more than the 1e-9 feasibility tolerance)."""
+    dv, zz = per_stage_best(problem, result)
+    counts = jnp.arange(1, problem.max_stages + 1)
+    evs = evaluate_lanes(problem, jnp.asarray(dv), jnp.asarray(zz), counts)  # phase_entries' shapes
+    k = int(n_stages) - 1
+    durations = np.asarray(evs.durations_h)[k, : int(n_stages)] * 60.0
+    return [float(x) for x in dv[k]], [float(x) for x in durations]
+
+
+def _bound_key(cfg, name: str, which: str) -> str:
+    """The config key that sets one bound of the design box (io.problem_builders)."""
+    o = cfg.optimize
+    if name == "radius_m":
+        if which == "upper":
+            return (
+                "optimize.max_radius_m"
+                if o.max_radius_m is not None
+                else "rotor.radius_m (the frame limit; optimize.max_radius_m unset)"
+            )
+        return (
+            "optimize.min_radius_m"
+            if o.min_radius_m is not None
+            else "optimize.min_radius_m (unset: half the radius upper bound)"
+        )
+    key = {"solidity": "solidity_range", "twist_deg": "twist_range_deg"}.get(
+        name, "pitch_range_deg"
+    )
+    return f"optimize.{key}[{0 if which == 'lower' else 1}]"
+
+
+def bound_warnings(cfg, doc: dict) -> list[str]:
+    """One console line per design variable of the optimised design that ends at a box bound:
+    its name, value, which bound and the config key that sets it (the optimum may lie outside
+    the box, so the bound, not the physics, decides it)."""
+    best = doc.get("optimized", {})
+    lines = []
+    for name, which in (best.get("design_at_bound") or {}).items():
+        if which is None:
+            continue
+        lo, hi = doc["box"][name]
+        lines.append(
+            f"warning: optimized {name} = {best['design'][name]:.7g} is at its {which} bound "
+            f"{hi if which == 'upper' else lo:.7g} (set by {_bound_key(cfg, name, which)}); the "
+            "box, not a physical constraint, stops the optimiser there"
+        )
+    return lines
+
+
+def _attach_multipliers(problem: CodesignProblem, entries: list, result: CodesignResult):
+    """Add each constraint's augmented-Lagrangian multiplier (end of the run, best lane of each
+    stage count) to the entries: the sum over stages of the per-stage multipliers, i.e. the fall
+    of the normalised objective per unit relative relaxation of that limit at every stage (KKT
+    sensitivity); None for the radius, a box bound kept by projection."""
+    if result.multipliers is None:
+        return
+    idx = best_per_stage_count(result, problem.max_stages)
+    lam = np.asarray(result.multipliers)
+    n_s = len(STAGE_CONSTRAINTS)
+    for entry, j in zip(entries, idx, strict=True):
+        if j < 0:
+            continue
+        stage = lam[j, :-1].reshape(problem.max_stages, n_s).sum(0)
+        values = {"radius": None, **dict(zip(STAGE_CONSTRAINTS, stage, strict=True))}
+        values["battery_budget"] = lam[j, -1]
+        for c, v in values.items():
+            entry["constraints"][c]["multiplier"] = None if v is None else _num(v)
 
 
 def _result_from(data, name, fixed) -> CodesignResult:
@@ -493,6 +576,8 @@ def _result_from(data, name, fixed) -> CodesignResult:
         history_violation=np.asarray(data[f"{name}_hist_viol"]),
         n_evaluations=int(data[f"{name}_n_evaluations"]),
         fixed_design=fixed,
+        multipliers=jnp.asarray(data[f"{name}_multipliers"]),
+        penalty=jnp.asarray(data[f"{name}_penalty"]),
     )
 
 
@@ -536,6 +621,7 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
             continue
         dv, zz = per_stage_best(problem, results[name])
         entries, j = phase_entries(problem, dv, zz, counts)
+        _attach_multipliers(problem, entries, results[name])
         per_i[name] = entries
         label = "free_allocation" if name == "allocation" else "optimized"
         doc[label] = entries[j] if j >= 0 else {"stages": None, key: None, "feasible": False}
@@ -599,6 +685,13 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
         "optimized_vs_baseline": _pct(opt_val, base_v, problem.mode),
     }
     doc["settings"] = dataclasses.asdict(cfg.optimize)
+    doc["optimizer"] = {
+        "method": "augmented Lagrangian (PHR), Adam inner steps, box by projection",
+        "feasibility_tolerance": FEASIBILITY_TOL,
+        "multiplier_note": "constraints[...].multiplier: sum over stages of the final "
+        "multipliers of the best lane (normalised objective per unit relative relaxation)",
+    }
+    doc["warnings"] = bound_warnings(cfg, doc)
     return doc
 
 

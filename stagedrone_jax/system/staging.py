@@ -185,9 +185,23 @@ def _pack_bits(pack, capacity_mAh):
 _ROTOR_SOLVE_BITS = FAILURE_BITS  # bracket failures, thrust not monotone, residual not converged
 
 
+#: Relative tolerance of "within the limit", shared by the sweep's budget check (below) and the
+#: co-design's feasibility test (:mod:`stagedrone_jax.analyses.codesign`): a value is within its
+#: limit while value <= limit * (1 + FEASIBILITY_RTOL), a normalised constraint g = value / limit
+#: - 1 while g <= FEASIBILITY_RTOL. 1e-9 only absorbs the rounding of sums over stages (1e-16 per
+#: operation); a design 1e-9 over its budget is over it in both, so an optimiser result re-runs
+#: feasibly in the sweep.
+FEASIBILITY_RTOL = 1e-9
+
+
+def exceeds_limit(value, limit):
+    """``value > limit * (1 + FEASIBILITY_RTOL)``: the one "over the limit" test."""
+    return value > limit * (1.0 + FEASIBILITY_RTOL)
+
+
 def finish_status(stage_status, total, vehicle: Vehicle, prop: Propulsion):
     """Whole-sweep status: the stages' bits, the budget (rack excluded) and the curve's range."""
-    over = total > vehicle.battery_budget_kg * (1.0 + 1e-9)
+    over = exceeds_limit(total, vehicle.battery_budget_kg)
     status = jnp.asarray(stage_status, jnp.int32) | bit_if(over, StageStatus.BUDGET_EXCEEDED)
     curve = prop.curve.status
     no_thrust = curve & int(RotorStatus.NO_THRUST)

@@ -4,8 +4,10 @@ The paper (Kim & Son 2025) sweeps stage counts for one hand-picked propeller and
 endurance evenly between packs. Here the propeller (radius, solidity, linear twist, pitch at
 0.75 R: a :class:`~stagedrone_jax.system.design.PropDesign`) and the per-stage allocation are free,
 and
-exact gradients (implicit differentiation through every converged solve) drive an optax
-optimiser, vmapped over the stage counts I = 1..I_max and several starting points.
+exact gradients (implicit differentiation through every converged solve) drive an augmented
+Lagrangian method (optax Adam on the PHR Lagrangian, multipliers and penalty updated every K
+steps; :mod:`~stagedrone_jax.analyses.codesign.optimizer` says why), vmapped over the stage
+counts I = 1..I_max and several starting points.
 
 Allocation: the stage durations are the fractions ``softmax(logits)`` (masked to the I active
 stages) of the endurance, in both modes; zero logits are the paper's uniform split (eq 3).
@@ -25,12 +27,16 @@ Objectives (plain pure functions; ``jax.grad`` / ``jax.jacfwd`` them):
 
 The take-off mass is dry + budget: a gradient with respect to the budget keeps the dry mass.
 
-Constraints (each evaluated, reported active or not, and penalised during the search):
-radius <= frame limit (a box bound, kept by projection), tip Mach <= limit, blade loading
-C_T/sigma <= the vehicle's stall limit, motor current / power / thrust limits, every pack's
-capacity within the pack model's catalogue range, and (target mode) total packs <= budget.
-A design counts as feasible only when every constraint holds exactly and the staging status is
-0 -- the same test for the optimiser and for the grid search (:func:`grid_search`).
+Constraints (each evaluated, reported active or not, and each per-stage entry with its own
+multiplier in the augmented Lagrangian): radius <= frame limit (a box bound, kept by
+projection), tip Mach <= limit, blade loading C_T/sigma <= the vehicle's stall limit, motor
+current / power / thrust limits, every pack's capacity within the pack model's catalogue range,
+and (target mode) total packs <= budget (the rack taken out, as the sweep checks it).
+A design counts as feasible only when every normalised constraint is within
+:data:`FEASIBILITY_TOL` (the sweep's own budget tolerance,
+:data:`stagedrone_jax.system.staging.FEASIBILITY_RTOL`) and the staging status is 0
+(:func:`is_feasible`) -- the same test for the optimiser, the grid search (:func:`grid_search`)
+and ``stagedrone sweep``.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from stagedrone_jax.analyses.codesign.optimizer import (
     OptimizerSettings,
     OptState,
     allocation_table,
+    augmented_lagrangian,
     best_lane,
     best_per_stage_count,
     box_to_design,
@@ -47,14 +54,19 @@ from stagedrone_jax.analyses.codesign.optimizer import (
     grid_search,
     initial_logits,
     initial_state,
+    lane_constraints,
     logits_of_fractions,
+    multiplier_update,
+    n_multipliers,
     optimize,
+    phr_terms,
     simplex_grid,
 )
 from stagedrone_jax.analyses.codesign.problem import (
     ACTIVE_TOL,
     CONSTRAINT_NAMES,
     DESIGN_NAMES,
+    FEASIBILITY_TOL,
     STAGE_CONSTRAINTS,
     CodesignProblem,
     Evaluation,
@@ -66,6 +78,7 @@ from stagedrone_jax.analyses.codesign.problem import (
     endurance_for_fractions,
     evaluate,
     evaluate_with,
+    is_feasible,
     make_problem,
     propulsion_for,
     takeoff_mass_for_target,
@@ -79,11 +92,13 @@ __all__ = [
     "CodesignResult",
     "DESIGN_NAMES",
     "Evaluation",
+    "FEASIBILITY_TOL",
     "OptState",
     "OptimizerSettings",
     "STAGE_CONSTRAINTS",
     "allocation_fractions",
     "allocation_table",
+    "augmented_lagrangian",
     "battery_mass_at_target",
     "best_lane",
     "evaluate_lanes",
@@ -98,9 +113,14 @@ __all__ = [
     "evaluate_with",
     "grid_search",
     "initial_logits",
+    "is_feasible",
+    "lane_constraints",
     "logits_of_fractions",
     "make_problem",
+    "multiplier_update",
+    "n_multipliers",
     "optimize",
+    "phr_terms",
     "propulsion_for",
     "simplex_grid",
     "takeoff_mass_for_target",

@@ -1,5 +1,5 @@
-"""The constrained search: optax over every stage count and starting point at once, and the
-grid-search proof (see :mod:`stagedrone_jax.analyses.codesign`)."""
+"""The constrained search: an augmented Lagrangian (Adam inside) over every stage count and
+starting point at once, and the grid-search proof (see :mod:`stagedrone_jax.analyses.codesign`)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import optax
 from jax import Array
 
 from stagedrone_jax.analyses.codesign.problem import (
+    STAGE_CONSTRAINTS,
     CodesignProblem,
     Evaluation,
     design_of,
@@ -26,8 +27,32 @@ from stagedrone_jax.analyses.codesign.problem import (
 )
 
 # --------------------------------------------------------------------------------------------
-# Optimiser: optax Adam, vmapped over (stage count, start), penalty + projection
+# Optimiser: an augmented Lagrangian with Adam inside, vmapped over (stage count, start)
 # --------------------------------------------------------------------------------------------
+#
+# Why an augmented Lagrangian (and not SLSQP or an interior point): every (stage count, start)
+# lane runs in ONE compiled, vmapped program; the method must be a fixed sequence of array
+# operations, with no per-lane line search, active-set change or QP solve whose length differs
+# between lanes. The augmented Lagrangian needs only gradients of one smooth function per lane,
+# so the inner solver can stay optax Adam (step size set per coordinate, insensitive to the
+# scale differences between radius, angles and logits; the cosine decay settles the iterate),
+# and the multipliers and penalty are per-lane arrays updated by a closed formula. Unlike the
+# growing quadratic penalty it replaces, it converges to the constrained optimum with a bounded
+# penalty (the multipliers carry the constraint forces), and the multipliers are the KKT
+# sensitivities of the objective to each limit.
+#
+# Form (Nocedal & Wright, Numerical Optimization, 2nd ed., 2006, sec. 17.4, the unconstrained
+# formulation for inequality constraints with its multiplier update, and the bound-constrained
+# formulation: the box is kept by projection, only the general constraints enter the
+# Lagrangian; the Powell-Hestenes-Rockafellar function), for constraints g_j <= 0:
+#
+#     L(x; lam, mu) = f(x) + sum_j (mu/2) [max(0, lam_j/mu + g_j(x))^2 - (lam_j/mu)^2]
+#     every K inner steps: lam_j <- min(max(0, lam_j + mu g_j), lam_max)
+#
+# and the penalty rule of Birgin & Martinez (Practical Augmented Lagrangian Methods for
+# Constrained Optimization, SIAM 2014, Algorithm 4.1): with V_j = max(g_j, -lam_j/mu) (violation
+# and complementarity together), mu <- gamma mu only when ||V||_inf > tau ||V_prev||_inf, i.e.
+# when the violation did not fall enough; lam_max is their multiplier safeguard.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,17 +62,67 @@ class OptimizerSettings:
     n_starts: int = 3
     n_steps: int = 200
     learning_rate: float = 0.02
-    penalty_start: float = 10.0
-    penalty_end: float = 1e4
-    margin: float = 1e-4  # penalise g > -margin, so the iterates settle strictly inside
+    # initial penalty: the normalised objective (~1) and the start's violations (~0.1-1) make
+    # the penalty term and the objective the same size at mu ~ 1, the scaling Birgin & Martinez
+    # recommend; 10 (the old penalty's start) pushed the lanes of a tip-Mach-limited 7 kg case
+    # deep inside and ended 10 % heavier (4.02 vs 3.66 kg, max_tip_mach 0.14, 100 steps); on
+    # configs/paper_7kg.toml (8 stages, 100 steps, no constraint active at the end) the best
+    # per stage count moves by under 0.6 % between the two, the overall best by 0.03 %
+    mu_start: float = 1.0
+    mu_max: float = 1e4  # the penalty never grows past this
+    mu_growth: float = 3.0  # gamma: factor of a penalty increase
+    violation_ratio: float = 0.5  # tau: mu grows unless ||V|| fell to tau x its last value
+    multiplier_every: int = 10  # K: inner Adam steps between multiplier updates
+    multiplier_max: float = 1e6  # safeguard: multipliers are kept in [0, multiplier_max]
+    # the Lagrangian sees g + margin: the iterates settle at g = -margin, inside (and still
+    # reported active, ACTIVE_TOL = 1e-3), not oscillating across the limit
+    margin: float = 1e-4
     seed: int = 0
     chunk: int = 10  # steps per compiled call (progress and checkpoints in between)
 
 
-def _penalty(ev: Evaluation, mu, margin):
-    stage = jnp.sum(jax.nn.relu(ev.stage_g + margin) ** 2)
-    budget = jax.nn.relu(ev.g[-1] + margin) ** 2  # always 0 in max_endurance mode
-    return mu * (stage + budget)
+def phr_terms(g, lam, mu):
+    """Powell-Hestenes-Rockafellar terms (mu/2) [max(0, lam/mu + g)^2 - (lam/mu)^2] of
+    constraints ``g`` <= 0 with multipliers ``lam`` >= 0 and penalty ``mu`` > 0 (elementwise).
+    Continuously differentiable; its gradient is max(0, lam + mu g) dg."""
+    s = lam / mu
+    return 0.5 * mu * (jnp.maximum(0.0, s + g) ** 2 - s**2)
+
+
+def augmented_lagrangian(f, g, lam, mu):
+    """f + sum of :func:`phr_terms` (``g``, ``lam``: same shape; ``mu`` a scalar)."""
+    return f + jnp.sum(phr_terms(g, lam, mu))
+
+
+def multiplier_update(g, lam, mu, v_prev, settings: OptimizerSettings):
+    """One outer iteration of the augmented Lagrangian at the inner iterate's constraints ``g``:
+    (new multipliers, new penalty, ||V||_inf). Multipliers: lam <- clip(lam + mu g, 0, lam_max);
+    penalty: times ``mu_growth`` (at most ``mu_max``) when ||V||_inf > ``violation_ratio`` x
+    ``v_prev``, V = max(g, -lam/mu) (Birgin & Martinez 2014, Alg. 4.1). Entries with a
+    non-finite g keep their multiplier and do not count in V."""
+    ok = jnp.isfinite(g)
+    gs = jnp.where(ok, g, 0.0)
+    v = jnp.max(jnp.where(ok, jnp.abs(jnp.maximum(gs, -lam / mu)), 0.0))
+    lam_new = jnp.where(ok, jnp.clip(lam + mu * gs, 0.0, settings.multiplier_max), lam)
+    grow = v > settings.violation_ratio * v_prev
+    mu_new = jnp.where(grow, jnp.minimum(mu * settings.mu_growth, settings.mu_max), mu)
+    return lam_new, mu_new, v
+
+
+def n_multipliers(problem: CodesignProblem) -> int:
+    """Multipliers per lane: one per stage and per-stage constraint, and the budget."""
+    return problem.max_stages * len(STAGE_CONSTRAINTS) + 1
+
+
+def lane_constraints(problem: CodesignProblem, ev: Evaluation, n_stages, margin=0.0):
+    """The constraints the augmented Lagrangian sees, flat (I_max x 7 per-stage entries, then
+    the budget), shifted by ``margin``. Stages beyond ``n_stages`` (and the budget in
+    max-endurance mode, met by construction) are -1: their multipliers stay 0. The radius limit
+    is the box bound, kept by projection."""
+    active = jnp.arange(problem.max_stages) < n_stages
+    stage = jnp.where(active[:, None], ev.stage_g + margin, -1.0)
+    budget = ev.g[-1] + margin if problem.mode == "target" else jnp.asarray(-1.0)
+    return jnp.concatenate([stage.reshape(-1), jnp.reshape(budget, (1,))])
 
 
 def _signed_objective(problem, ev: Evaluation):
@@ -57,14 +132,15 @@ def _signed_objective(problem, ev: Evaluation):
     return -ev.objective / problem.objective_scale
 
 
-def _lane_loss(problem, fixed_design: bool, u, z, n_stages, mu, margin):
+def _lane_loss(problem, fixed_design: bool, u, z, n_stages, lam, mu, margin):
     if fixed_design:
         design = problem.baseline
     else:
         design = design_of(box_to_design(problem, u))
     ev = evaluate(problem, design, z, n_stages)
     obj = _signed_objective(problem, ev)
-    return obj + _penalty(ev, mu, margin), (obj, ev)
+    c = lane_constraints(problem, ev, n_stages, margin)
+    return augmented_lagrangian(obj, c, lam, mu), (obj, ev, c)
 
 
 def box_to_design(problem: CodesignProblem, u) -> Array:
@@ -88,6 +164,9 @@ class OptState(eqx.Module):
     best_obj: Array  # (L,) best feasible normalised objective (inf = none yet)
     best_u: Array
     best_z: Array
+    lam: Array  # (L, I_max * 7 + 1) multipliers (:func:`lane_constraints` order), >= 0
+    mu: Array  # (L,) penalty parameter
+    v_prev: Array  # (L,) ||V||_inf at the last multiplier update (inf before the first)
 
 
 def _lanes(problem: CodesignProblem, n_starts: int):
@@ -116,6 +195,9 @@ def initial_state(problem: CodesignProblem, settings: OptimizerSettings, fixed_d
             best_obj=jnp.full((L,), jnp.inf),
             best_u=params[0],
             best_z=params[1],
+            lam=jnp.zeros((L, n_multipliers(problem))),
+            mu=jnp.full((L,), float(settings.mu_start)),
+            v_prev=jnp.full((L,), jnp.inf),
         ),
         jnp.asarray(n_lane),
     )
@@ -130,11 +212,11 @@ def initial_logits(problem: CodesignProblem) -> Array:
 def _run_chunk(problem, state: OptState, n_lane, *, settings, fixed_design, n_steps):
     opt = _optimizer(settings)
     total = settings.n_steps
-    ratio = settings.penalty_end / settings.penalty_start
+    every = max(int(settings.multiplier_every), 1)
 
-    def lane_step(u, z, adam, best_obj, best_u, best_z, n, mu):
-        (loss, (obj, ev)), (gu, gz) = jax.value_and_grad(
-            lambda uu, zz: _lane_loss(problem, fixed_design, uu, zz, n, mu, settings.margin),
+    def lane_step(u, z, adam, best_obj, best_u, best_z, lam, mu, v_prev, n, outer):
+        (_, (obj, ev, c)), (gu, gz) = jax.value_and_grad(
+            lambda uu, zz: _lane_loss(problem, fixed_design, uu, zz, n, lam, mu, settings.margin),
             argnums=(0, 1),
             has_aux=True,
         )(u, z)
@@ -149,15 +231,29 @@ def _run_chunk(problem, state: OptState, n_lane, *, settings, fixed_design, n_st
         gz = jnp.where(jnp.isfinite(gz), gz, 0.0)
         updates, adam = opt.update((gu, gz), adam, (u, z))
         u, z = optax.apply_updates((u, z), updates)
-        u = jnp.clip(u, 0.0, 1.0)
+        u = jnp.clip(u, 0.0, 1.0)  # the box: projection (bound-constrained formulation)
+        # outer iteration every K steps, at the inner iterate just evaluated
+        lam_n, mu_n, v_n = multiplier_update(c, lam, mu, v_prev, settings)
+        lam = jnp.where(outer, lam_n, lam)
+        mu = jnp.where(outer, mu_n, mu)
+        v_prev = jnp.where(outer, v_n, v_prev)
         viol = jnp.max(jnp.maximum(ev.g, 0.0))
-        return (u, z, adam, best_obj, best_u, best_z), (obj, viol)
+        return (u, z, adam, best_obj, best_u, best_z, lam, mu, v_prev), (obj, viol)
 
     def step(st: OptState, _):
-        frac = jnp.minimum(st.step / jnp.maximum(total - 1, 1), 1.0)
-        mu = settings.penalty_start * ratio**frac
-        out, hist = jax.vmap(lane_step, in_axes=(0, 0, 0, 0, 0, 0, 0, None))(
-            st.u, st.z, st.adam, st.best_obj, st.best_u, st.best_z, n_lane, mu
+        outer = (st.step + 1) % every == 0
+        out, hist = jax.vmap(lane_step, in_axes=(0,) * 9 + (0, None))(
+            st.u,
+            st.z,
+            st.adam,
+            st.best_obj,
+            st.best_u,
+            st.best_z,
+            st.lam,
+            st.mu,
+            st.v_prev,
+            n_lane,
+            outer,
         )
         new = OptState(st.step + 1, *out)
         # a chunk always has the same length (one compilation); steps past the end are no-ops
@@ -179,6 +275,8 @@ class CodesignResult(eqx.Module):
     history_violation: Array  # (steps, L) largest constraint violation (0 = feasible)
     n_evaluations: int = eqx.field(static=True)  # value-and-gradient evaluations
     fixed_design: bool = eqx.field(static=True)
+    multipliers: Array | None = None  # (L, I_max * 7 + 1) final multipliers (lane_constraints)
+    penalty: Array | None = None  # (L,) final penalty parameter mu
 
 
 def optimize(
@@ -191,6 +289,16 @@ def optimize(
     callback=None,
 ) -> CodesignResult:
     """Co-design every stage count I = 1..I_max at once (vmapped lanes: I x starts).
+
+    Method: an augmented Lagrangian (PHR form, Nocedal & Wright 2006 sec. 17.4) with optax
+    Adam as the inner solver and the box kept by projection. Adam, and not a Newton/SQP inner
+    step, because all lanes advance together in one compiled program: Adam needs no per-lane line
+    search or active-set logic, only the exact JAX gradient of each lane's Lagrangian. Each lane
+    carries its own multipliers (one per stage and per-stage constraint, and the budget:
+    :func:`lane_constraints`) and penalty, updated every ``settings.multiplier_every`` steps by
+    :func:`multiplier_update`; all of it lives in :class:`OptState`, so a resumed run is
+    identical to an uninterrupted one. A lane's result is the best iterate that passed
+    :func:`~stagedrone_jax.analyses.codesign.problem.is_feasible` (the sweep's tolerance).
 
     ``fixed_design`` optimises the allocation only (the baseline propeller). ``state`` and
     ``history`` (a pair of lists of (chunk, L) arrays) resume an interrupted run; ``callback(state,
@@ -228,6 +336,8 @@ def optimize(
         history_violation=np.concatenate(hist_viol) if hist_viol else np.zeros((0, len(n_lane))),
         n_evaluations=int(settings.n_steps * len(n_lane)),
         fixed_design=fixed_design,
+        multipliers=state.lam,
+        penalty=state.mu,
     )
 
 

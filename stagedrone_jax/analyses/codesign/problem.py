@@ -14,6 +14,7 @@ from stagedrone_jax.numerics.status import bit_unless
 from stagedrone_jax.system.design import BladeShape, PropDesign, with_design
 from stagedrone_jax.system.models import Models, make_propulsion
 from stagedrone_jax.system.staging import (
+    FEASIBILITY_RTOL,
     StageStatus,
     endurance_upper_bound_h,
     run_stages,
@@ -36,6 +37,18 @@ STAGE_CONSTRAINTS = (
 #: Every constraint reported, in order: the radius frame limit, the per-stage ones, the budget.
 CONSTRAINT_NAMES = ("radius", *STAGE_CONSTRAINTS, "battery_budget")
 ACTIVE_TOL = 1e-3  # a constraint with g >= -ACTIVE_TOL (0.1 % of its limit) is reported active
+#: A normalised constraint holds while g <= FEASIBILITY_TOL: the sweep's own tolerance
+#: (:data:`stagedrone_jax.system.staging.FEASIBILITY_RTOL`), so that a design the co-design calls
+#: feasible re-runs feasibly in ``stagedrone sweep``.
+FEASIBILITY_TOL = FEASIBILITY_RTOL
+
+
+def is_feasible(g, status):
+    """The co-design's feasibility test: every normalised constraint ``g`` (last axis) within
+    :data:`FEASIBILITY_TOL` and no staging status bit (the bits include the sweep's own budget
+    check, :func:`stagedrone_jax.system.staging.exceeds_limit`)."""
+    return jnp.all(g <= FEASIBILITY_TOL, axis=-1) & (status == 0)
+
 
 # --------------------------------------------------------------------------------------------
 # Problem definition
@@ -200,11 +213,13 @@ class Evaluation(eqx.Module):
         total_battery_mass_kg, endurance_h: both figures.
         durations_h, pack_mass_kg, capacity_mAh: (I_max,) per stage (0 beyond the count).
         stage_g: (I_max, 7) normalised per-stage constraint values (g <= 0 holds).
-        g: (9,) normalised constraint values in :data:`CONSTRAINT_NAMES` order (max over stages).
+        g: (9,) normalised constraint values in :data:`CONSTRAINT_NAMES` order (max over stages;
+            the budget is the one the sweep checks, the rack taken out).
         tip_mach, ct_over_sigma, current_A, power_W, thrust_N: largest over the stages (per
             motor / rotor).
         status: staging :class:`~stagedrone_jax.system.staging.StageStatus` bits.
-        feasible: every constraint holds (g <= 0) and status == 0.
+        feasible: every constraint holds (g <= :data:`FEASIBILITY_TOL`) and status == 0
+            (:func:`is_feasible`).
     """
 
     objective: Array
@@ -274,7 +289,9 @@ def evaluate_with(problem: CodesignProblem, design, vehicle, prop, fractions, ac
     )
     stage_g = jnp.where(active[:, None], stage_g, -1.0)
     g_radius = (radius - problem.upper[0]) / problem.upper[0]  # exactly 0 on the bound
-    g_budget = total / vehicle.battery_budget_kg - 1.0
+    # the budget the sweep checks: the rack (if any) taken out (components.losses)
+    budget = effective_vehicle(vehicle, prop.losses).battery_budget_kg
+    g_budget = total / budget - 1.0
     if problem.mode == "max_endurance":  # the packs are the budget at the endurance root
         g_budget = jnp.minimum(g_budget, 0.0)
     g = jnp.concatenate([g_radius[None], jnp.max(stage_g, 0), g_budget[None]])
@@ -282,7 +299,7 @@ def evaluate_with(problem: CodesignProblem, design, vehicle, prop, fractions, ac
         status & ~int(StageStatus.BUDGET_EXCEEDED) if problem.mode == "max_endurance" else status
     )
     endurance = jnp.sum(detail.duration_h)
-    feasible = jnp.all(g <= 0.0) & (status == 0)
+    feasible = is_feasible(g, status)
 
     def amax(x):
         return jnp.max(jnp.where(active, x, -jnp.inf))
