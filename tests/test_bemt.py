@@ -221,6 +221,8 @@ def test_power_gradient_matches_finite_differences(xfoil_polar, vg, op):
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-8 * np.max(np.abs(fd)))
 
 
+# 22 s: the plain (op-by-op) BEMT (slow step: issue 16)
+@pytest.mark.slow
 def test_jit_and_vmap_agree(xfoil_polar):
     xs = jnp.array([[0.20, 0.10, 12.0, 8.0], [0.30, 0.08, 5.0, 10.0]])
     ts = jnp.array([2.0, 8.0, 20.0])

@@ -49,6 +49,8 @@ def synthetic_fit():
     return power, C.fit(MODEL, THRUST_N, power, NAMES, start=start, rtol=1e-12, atol=1e-12)
 
 
+# 48 s: the synthetic fit this and the next two share (slow step: issue 16)
+@pytest.mark.slow
 def test_fit_recovers_known_values_from_synthetic_data(synthetic_fit):
     _, f = synthetic_fit
     assert f.converged and f.ok
@@ -70,6 +72,8 @@ def test_circuit_fit_recovers_motor_inputs_from_far_start():
     assert f.values["no_load_current_A"] == pytest.approx(true[1], rel=1e-6)
 
 
+# shares the synthetic fit (slow step: issue 16)
+@pytest.mark.slow
 def test_constant_motor_matches_efficiency_table(synthetic_fit):
     """predict's constant-efficiency motor is the package's EfficiencyTable.constant."""
     power, f = synthetic_fit
@@ -78,6 +82,8 @@ def test_constant_motor_matches_efficiency_table(synthetic_fit):
     np.testing.assert_allclose(np.asarray(p_table), power, rtol=1e-12)
 
 
+# shares the synthetic fit (slow step: issue 16)
+@pytest.mark.slow
 def test_jacobian_matches_central_differences(synthetic_fit):
     power, f = synthetic_fit
     p = np.array([f.values[n] for n in NAMES])

@@ -99,6 +99,8 @@ def _cached():
     return _FD["v"]
 
 
+# 32 s with the next, which shares its finite differences (slow step: issue 16)
+@pytest.mark.slow
 def test_allocation_gradients_match_central_differences():
     """Allocation logits (implicit endurance root and take-off fixed point included)."""
     base, fd, ad = _cached()
@@ -117,6 +119,8 @@ def test_allocation_gradients_match_central_differences():
 
 # Was a strict xfail: the power curve's RPM sample span was stop_gradient'ed, so AD missed how
 # the (inexact, stall-stepped) fit moves with its samples. Fixed in powercurve.py.
+# shares the 32 s of finite differences above (slow step: issue 16)
+@pytest.mark.slow
 def test_design_and_budget_gradients_match_central_differences():
     """Radius, solidity, twist, pitch and the budget all move the power curve's samples."""
     _, fd, ad = _cached()

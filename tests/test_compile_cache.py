@@ -52,6 +52,8 @@ def small_config(tmp_path_factory):
     return path
 
 
+# 57 s: four sweeps in fresh processes (slow step: issue 16)
+@pytest.mark.slow
 def test_results_identical_cold_warm_damaged_and_off(small_config, tmp_path):
     cache = tmp_path / "cache"
     cold, _ = _sweep(small_config, tmp_path / "cold", cache)

@@ -25,6 +25,8 @@ def test_notebooks_exist():
     assert (REPO / "notebooks" / "paper_reproduction.py") in NOTEBOOKS
 
 
+# 80 s for the three notebooks, each in a fresh process (slow step: issue 16)
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs_small(path, tmp_path):
     out = tmp_path / "out"

@@ -26,6 +26,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -272,6 +273,8 @@ def test_strategies_stay_inside_the_schema():
     assert BASE.shape == (len(KEYS),)
 
 
+# 36 s: gradients of the batched model under hypothesis (slow step: issue 16)
+@pytest.mark.slow
 @PROPS
 @given(DESIGNS)
 def test_outputs_and_gradients_finite(x):

@@ -71,6 +71,8 @@ def test_pad_designs_repeats_last_design():
     assert n2 == 5 and same.radius_m.shape == (5,)
 
 
+# 23 s: a two-device process (slow step: issue 16)
+@pytest.mark.slow
 def test_sharded_sweep_equals_single_device():
     env = dict(
         os.environ,
