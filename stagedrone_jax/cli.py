@@ -54,6 +54,17 @@ def _locked_out(out: pathlib.Path, command: str):
         yield lock
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """A Ctrl-C, or an error it caused: a SIGINT that lands in a C extension's import (e.g.
+    matplotlib's, on the first figure) comes back as ``ImportError: initialization failed``, with
+    the handler's flag set."""
+    from stagedrone_jax.io.writer import interrupt_requested
+
+    return isinstance(exc, KeyboardInterrupt) or (
+        isinstance(exc, Exception) and interrupt_requested()
+    )
+
+
 def _resume_command(args, command: str, out: pathlib.Path) -> str:
     """The exact command that continues this run: the same options, plus ``--resume``."""
     parts = ["stagedrone", *(["--no-cache"] if args.no_cache else []), command]
@@ -437,7 +448,9 @@ def cmd_reproduce(args) -> int:
                 max_stages=args.max_stages,
                 extra_sections=sections,
             )
-        except KeyboardInterrupt:
+        except BaseException as exc:
+            if not _interrupted(exc):
+                raise
             print(
                 f"stagedrone: interrupted; finished cases and {out / CHECKPOINT} are saved; "
                 f"continue with: {_resume_command(args, 'reproduce', out)}",
@@ -528,7 +541,9 @@ def cmd_optimize(args) -> int:
             doc = run_optimize(cfg, out, resume=args.resume, progress=not args.no_progress)
         except CheckpointError as exc:
             raise UserError(str(exc)) from None
-        except KeyboardInterrupt:
+        except BaseException as exc:
+            if not _interrupted(exc):
+                raise
             saved = (
                 f"{out / CHECKPOINT_NAME} is saved"
                 if (out / CHECKPOINT_NAME).is_file()

@@ -674,3 +674,31 @@ def test_sigint_at_random_moments_of_reproduce_resumes_byte_identically(tmp_path
         tmp_path, REPRODUCE_DRIVER, argv, "reproduce", "REPRODUCTION.md"
     )
     assert hit >= 2, delays
+
+
+@pytest.mark.parametrize("command", ["reproduce", "optimize"])
+def test_an_error_a_ctrl_c_caused_still_prints_the_resume_command(
+    command, small_cfg, tmp_path, monkeypatch, capsys
+):
+    """A SIGINT that lands inside a C extension's import (matplotlib's, at the first figure)
+    surfaces as 'ImportError: initialization failed' with the interrupt flag set (found by the
+    random-moment test): it is an interrupt, exit 130 with the resume command, not exit 2."""
+    from stagedrone_jax.app import optimize as optimize_app
+    from stagedrone_jax.app import reproduce as reproduce_app
+
+    def import_cut_by_ctrl_c(*args, **kwargs):
+        with writer.deferred_interrupts(raise_after=False):
+            os.kill(os.getpid(), signal.SIGINT)  # the flag is set, nothing raised here
+        raise ImportError("initialization failed")
+
+    out = tmp_path / "o"
+    if command == "reproduce":
+        monkeypatch.setattr(reproduce_app, "reproduce", import_cut_by_ctrl_c)
+        argv = ["reproduce", "--cases-only", "--no-progress"]
+    else:
+        monkeypatch.setattr(optimize_app, "run_optimize", import_cut_by_ctrl_c)
+        argv = ["optimize", str(small_cfg), "--no-progress"]
+    assert main([*argv, "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "continue with: " in err and "--resume" in err, err
+    assert "ImportError" not in err and "error:" not in err, err

@@ -18,7 +18,7 @@ from stagedrone_jax.io.pack_files import (
     read_catalogue,
     save_models,
 )
-from stagedrone_jax.io.writer import save_figure
+from stagedrone_jax.io.writer import deferred_interrupts, save_figure
 
 __all__ = ["fit_battery_command", "format_fit_table", "plot_fit"]
 
@@ -37,8 +37,9 @@ def plot_fit(
     open markers where they exist for that cell count. Uses matplotlib's Agg canvas directly
     (no global backend change). Returns the path written.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    with deferred_interrupts():  # a Ctrl-C inside a C extension's import is an ImportError
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
     cat = catalogue if isinstance(catalogue, Catalogue) else read_catalogue(catalogue)
     keys = [k for k in sorted(models) if np.any(cat.cells == k)]

@@ -11,15 +11,16 @@ import pathlib
 
 import numpy as np
 
-from stagedrone_jax.io.writer import save_figure
+from stagedrone_jax.io.writer import deferred_interrupts, save_figure
 
 __all__ = ["new_figure", "plot_case", "plot_uncertainty"]
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, **subplots_kw):
     """(figure, axes) on an Agg canvas, like ``pyplot.subplots`` (``figsize`` etc. accepted)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    with deferred_interrupts():  # a Ctrl-C inside a C extension's import is an ImportError
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
     fig_kw = {k: subplots_kw.pop(k) for k in ("figsize", "dpi", "layout") if k in subplots_kw}
     fig = Figure(**fig_kw)
