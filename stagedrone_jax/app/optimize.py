@@ -695,6 +695,14 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
     return doc
 
 
+def _axis_label(key: str) -> str:
+    """'total_battery_mass_kg' -> 'total battery mass [kg]' (the unit suffix as a bracket)."""
+    for suffix, unit in (("_kg", "kg"), ("_min", "min"), ("_h", "h")):
+        if key.endswith(suffix):
+            return f"{key[: -len(suffix)].replace('_', ' ')} [{unit}]"
+    return key.replace("_", " ")
+
+
 def plot_convergence(problem: CodesignProblem, results: dict, path, doc) -> None:
     """Objective and constraint violation vs step (best start per stage count), atomically."""
     path = pathlib.Path(path)
@@ -714,12 +722,12 @@ def plot_convergence(problem: CodesignProblem, results: dict, path, doc) -> None
     base = doc["baseline"].get(doc["objective"])
     if base is not None:
         ax1.axhline(base, color="k", ls="--", lw=1, label="baseline (paper prop, uniform)")
-    ax1.set_ylabel(doc["objective"].replace("_", " "))
+    ax1.set_ylabel(_axis_label(doc["objective"]))
     ax1.set_title(f"{doc['case']}: co-design convergence (all lanes faint)")
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=8)
     ax2.set_xlabel("optimizer step")
-    ax2.set_ylabel("largest constraint violation")
+    ax2.set_ylabel("largest constraint violation [-]\n(0 shown as 1e-12)")
     ax2.grid(alpha=0.3, which="both")
     ax2.legend(fontsize=8)
     save_figure(fig, path, dpi=110, bbox_inches="tight")
