@@ -185,6 +185,8 @@ def test_linear_lift_closed_form(pitch, twist):
 # ---------------------------------------------------------------------------------------------
 
 
+# 15 s: the thrust solve's compile (slow step: issue 16)
+@pytest.mark.slow
 @pytest.mark.parametrize("thrust", [0.5, 5.0, 40.0])
 def test_hover_at_thrust_matches_request_and_hover(xfoil_polar, thrust):
     p = thrust_design(X0, thrust, xfoil_polar, DEFAULT)

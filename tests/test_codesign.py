@@ -128,6 +128,8 @@ def test_design_and_budget_gradients_match_central_differences():
     np.testing.assert_allclose(ad[:, :5], fd[:, :5], rtol=2e-5, atol=1e-6 * scale)
 
 
+# 11 s (slow step: issue 16)
+@pytest.mark.slow
 def test_uniform_logits_reproduce_the_paper_split():
     """Zero logits are the uniform allocation: same mass as the existing sweep, and the take-off
     fixed point closes (W = dry + packs(W))."""

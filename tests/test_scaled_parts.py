@@ -36,6 +36,8 @@ def test_scaled_parts_config_rules(tmp_path):
         _load(tmp_path, given)
 
 
+# 8 s (slow step: issue 16)
+@pytest.mark.slow
 def test_parts_heavier_than_the_vehicle_are_a_config_error(tmp_path):
     from stagedrone_jax.io.builders import build_models
 
@@ -47,6 +49,8 @@ def test_parts_heavier_than_the_vehicle_are_a_config_error(tmp_path):
     )
 
 
+# 14 s (slow step: issue 16)
+@pytest.mark.slow
 def test_scaled_parts_make_the_dry_mass_and_the_motor(tmp_path):
     from stagedrone_jax.app.case import run_case
     from stagedrone_jax.components.motor import CircuitMotor

@@ -219,6 +219,8 @@ def _polar_like(name, like):
 FIT_TOL = {"naca0012_ccblade": (1e-6, 1e-6), "naca0012": (3e-2, 5e-3)}  # (max, median) relative
 
 
+# 11 s: a direct rpm solve per stage (slow step: issue 16)
+@pytest.mark.slow
 @pytest.mark.parametrize("polar_name", ["naca0012_ccblade", "naca0012"])
 def test_power_curve_matches_direct_rpm_solve(case, polar_name):
     re_polar = load_polar("naca0012")
@@ -409,6 +411,8 @@ def test_infeasible_lane_keeps_neighbours_finite(case):
 # ---- gradients -----------------------------------------------------------------------------------
 
 
+# 7 s (slow step: issue 16)
+@pytest.mark.slow
 def test_gradients_total_mass_vs_finite_differences(case):
     args = (case.polar, case.veh, case.motor, case.pack)
     r, p, e = _f64(RADIUS), _f64(PITCH), _f64(2.0)
@@ -424,6 +428,8 @@ def test_gradients_total_mass_vs_finite_differences(case):
     assert _rel(g_e, g_fixed) < 1e-10
 
 
+# 8 s (slow step: issue 16)
+@pytest.mark.slow
 def test_gradients_max_endurance_vs_finite_differences(case):
     args = (case.polar, case.motor, case.pack)
     r, b = _f64(RADIUS), _f64(BUDGET)
@@ -471,6 +477,8 @@ def _sum_sweep(e, mass, prop, max_stages, paired):
 _sum_sweep_grad = jax.jit(jax.grad(_sum_sweep, argnums=(0, 1)), static_argnums=(3, 4))
 
 
+# 18 s for the two (slow step: issue 16)
+@pytest.mark.slow
 @pytest.mark.parametrize("max_stages", [1, 7])  # (even I_max: the sweep tests above, 12)
 def test_paired_sweep_equals_masked_sweep(case, max_stages):
     """The paired target sweep (two stage counts per scan) gives the masked form's totals and
