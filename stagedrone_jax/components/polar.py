@@ -29,11 +29,44 @@ from jax import Array
 
 from stagedrone_jax.numerics.checks import concrete, describe
 
+#: (field, rule, what is allowed) for the values of a drag-polar table that are known at
+#: construction (traced values are not checked): cl finite, cd finite and >= 0 (a negative drag
+#: would give a rotor more than ideal efficiency), a finite Re grid with positive spacing
+_TABLE_RULES = (
+    ("cl", np.isfinite, "must be finite"),
+    ("cd", lambda v: np.isfinite(v) & (v >= 0), "drag must be finite and >= 0"),
+    ("log10_re_min", np.isfinite, "must be finite"),
+    ("dlog10_re", lambda v: np.isfinite(v) & (v > 0), "must be finite and > 0"),
+)
+
+
+def _check_fields(obj, label: str, rules) -> None:
+    """Raise ValueError naming ``label``, the field, the offending values and what is allowed
+    for the first field of ``obj`` whose known value breaks its rule."""
+    for name, ok, allowed in rules:
+        v = concrete(getattr(obj, name))
+        if v is not None:
+            good = np.asarray(ok(v))
+            if not good.all():
+                raise ValueError(f"{label}: {name} = {describe(v, good)}: {allowed}")
+
 
 class AbstractPolar(eqx.Module):
     """Section coefficients along a blade: (cl, cd) at an angle of attack, a Reynolds number and
     a station r/R. :class:`Polar` (one section for the whole blade) and :class:`SectionedPolar`
-    (sections at given r/R) are the final models."""
+    (sections at given r/R) are the final models; both hold ``cl`` and ``cd`` tables whose last
+    two axes are (Re, alpha)."""
+
+    cl: eqx.AbstractVar[Array]
+    cd: eqx.AbstractVar[Array]
+
+    @property
+    def n_alpha(self) -> int:
+        return self.cl.shape[-1]
+
+    @property
+    def n_re(self) -> int:
+        return self.cl.shape[-2]
 
     @abc.abstractmethod
     def at_station(self, alpha_rad, re, r_R) -> tuple[Array, Array]:
@@ -88,32 +121,13 @@ class Polar(AbstractPolar):
         """Values known at construction must be a drag polar: cl finite, cd finite and >= 0 (a
         negative drag would give a rotor more than ideal efficiency), a finite Re grid with
         positive spacing (traced values are not checked here)."""
-        rules = (
-            ("cl", np.isfinite, "must be finite"),
-            ("cd", lambda v: np.isfinite(v) & (v >= 0), "drag must be finite and >= 0"),
-            ("log10_re_min", np.isfinite, "must be finite"),
-            ("dlog10_re", lambda v: np.isfinite(v) & (v > 0), "must be finite and > 0"),
-        )
-        for name, ok, allowed in rules:
-            v = concrete(getattr(self, name))
-            if v is not None:
-                good = np.asarray(ok(v))
-                if not good.all():
-                    raise ValueError(f"Polar: {name} = {describe(v, good)}: {allowed}")
+        _check_fields(self, "Polar", _TABLE_RULES)
         cl, cd = concrete(self.cl), concrete(self.cd)
         if cl is not None and cd is not None and (cl.ndim < 2 or cl.shape != cd.shape):
             raise ValueError(
                 f"Polar: cl and cd must be (n_re, n_alpha) tables of one shape, got {cl.shape} "
                 f"and {cd.shape}"
             )
-
-    @property
-    def n_alpha(self) -> int:
-        return self.cl.shape[-1]
-
-    @property
-    def n_re(self) -> int:
-        return self.cl.shape[-2]
 
     @property
     def re_range(self) -> tuple[float, float]:
@@ -356,19 +370,12 @@ class SectionedPolar(AbstractPolar):
     def __check_init__(self):
         """Known values must be sections of drag polars: r/R finite, in [0, 1] and strictly
         increasing; cl finite, cd finite and >= 0; tables (S, n_re, n_alpha) of one shape."""
-        rules = (
-            ("r_R", lambda v: np.isfinite(v) & (v >= 0) & (v <= 1), "must be finite, in [0, 1]"),
-            ("cl", np.isfinite, "must be finite"),
-            ("cd", lambda v: np.isfinite(v) & (v >= 0), "drag must be finite and >= 0"),
-            ("log10_re_min", np.isfinite, "must be finite"),
-            ("dlog10_re", lambda v: np.isfinite(v) & (v > 0), "must be finite and > 0"),
+        position = (
+            "r_R",
+            lambda v: np.isfinite(v) & (v >= 0) & (v <= 1),
+            "must be finite, in [0, 1]",
         )
-        for name, ok, allowed in rules:
-            v = concrete(getattr(self, name))
-            if v is not None:
-                good = np.asarray(ok(v))
-                if not good.all():
-                    raise ValueError(f"SectionedPolar: {name} = {describe(v, good)}: {allowed}")
+        _check_fields(self, "SectionedPolar", (position, *_TABLE_RULES))
         r = concrete(self.r_R)
         if r is not None and (r.ndim != 1 or np.any(np.diff(r) <= 0)):
             raise ValueError(f"SectionedPolar: r_R = {r}: must be strictly increasing")
@@ -391,14 +398,6 @@ class SectionedPolar(AbstractPolar):
     @property
     def n_sections(self) -> int:
         return self.cl.shape[-3]
-
-    @property
-    def n_alpha(self) -> int:
-        return self.cl.shape[-1]
-
-    @property
-    def n_re(self) -> int:
-        return self.cl.shape[-2]
 
     @property
     def re_range(self) -> tuple[float, float]:
