@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from stagedrone_jax.numerics.checks import concrete, describe
+from stagedrone_jax.numerics.checks import check_fields, concrete
 
 #: (field, rule, what is allowed) for the values of a drag-polar table that are known at
 #: construction (traced values are not checked): cl finite, cd finite and >= 0 (a negative drag
@@ -38,17 +38,6 @@ _TABLE_RULES = (
     ("log10_re_min", np.isfinite, "must be finite"),
     ("dlog10_re", lambda v: np.isfinite(v) & (v > 0), "must be finite and > 0"),
 )
-
-
-def _check_fields(obj, label: str, rules) -> None:
-    """Raise ValueError naming ``label``, the field, the offending values and what is allowed
-    for the first field of ``obj`` whose known value breaks its rule."""
-    for name, ok, allowed in rules:
-        v = concrete(getattr(obj, name))
-        if v is not None:
-            good = np.asarray(ok(v))
-            if not good.all():
-                raise ValueError(f"{label}: {name} = {describe(v, good)}: {allowed}")
 
 
 class AbstractPolar(eqx.Module):
@@ -121,7 +110,7 @@ class Polar(AbstractPolar):
         """Values known at construction must be a drag polar: cl finite, cd finite and >= 0 (a
         negative drag would give a rotor more than ideal efficiency), a finite Re grid with
         positive spacing (traced values are not checked here)."""
-        _check_fields(self, "Polar", _TABLE_RULES)
+        check_fields(self, "Polar", _TABLE_RULES)
         cl, cd = concrete(self.cl), concrete(self.cd)
         if cl is not None and cd is not None and (cl.ndim < 2 or cl.shape != cd.shape):
             raise ValueError(
@@ -375,7 +364,7 @@ class SectionedPolar(AbstractPolar):
             lambda v: np.isfinite(v) & (v >= 0) & (v <= 1),
             "must be finite, in [0, 1]",
         )
-        _check_fields(self, "SectionedPolar", (position, *_TABLE_RULES))
+        check_fields(self, "SectionedPolar", (position, *_TABLE_RULES))
         r = concrete(self.r_R)
         if r is not None and (r.ndim != 1 or np.any(np.diff(r) <= 0)):
             raise ValueError(f"SectionedPolar: r_R = {r}: must be strictly increasing")

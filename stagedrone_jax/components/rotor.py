@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from stagedrone_jax.numerics.checks import concrete, describe
+from stagedrone_jax.numerics.checks import check_fields
 
 
 class Rotor(eqx.Module):
@@ -69,12 +69,7 @@ class Rotor(eqx.Module):
                 "must be finite, in [0, 1)",
             ),
         )
-        for name, ok, allowed in rules:
-            v = concrete(getattr(self, name))
-            if v is not None:
-                good = np.asarray(ok(v))
-                if not good.all():
-                    raise ValueError(f"Rotor: {name} = {describe(v, good)}: {allowed}")
+        check_fields(self, "Rotor", rules)
 
     @property
     def n_stations(self) -> int:

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = [
+    "check_fields",
     "concrete",
     "describe",
     "finite_nonnegative",
@@ -72,6 +73,19 @@ def describe(values: np.ndarray, good: np.ndarray) -> str:
     bad = tuple(int(i) for i in np.argwhere(~np.broadcast_to(good, values.shape))[0])
     index = bad[0] if len(bad) == 1 else bad
     return f"{values[bad].item():g} (at index {index})"
+
+
+def check_fields(obj, label: str, rules) -> None:
+    """Check the fields of a model whose values are known at construction (traced ones are
+    skipped): ``rules`` = (field name, predicate on the numpy value, what is allowed); the first
+    field that breaks its rule raises ValueError naming ``label``, the field, the offending
+    values (:func:`describe`) and what is allowed."""
+    for name, ok, allowed in rules:
+        v = concrete(getattr(obj, name))
+        if v is not None:
+            good = np.asarray(ok(v))
+            if not good.all():
+                raise ValueError(f"{label}: {name} = {describe(v, good)}: {allowed}")
 
 
 def require(x, ok: Predicate, what: str, allowed: str):
