@@ -14,7 +14,7 @@ from stagedrone_jax.aero.bemt import FAILURE_BITS, NOTICE_TEXT, hover
 from stagedrone_jax.analyses.case import evaluate_allocation, evaluate_sweep, to_numpy
 from stagedrone_jax.analyses.uncertainty import monte_carlo
 from stagedrone_jax.app.plots import plot_case
-from stagedrone_jax.components.motor import CircuitMotor
+from stagedrone_jax.components.motor import NO_CIRCUIT
 from stagedrone_jax.components.scaling import FrameModel, arm_length_m
 from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models_and_parts, build_spreads
@@ -23,7 +23,7 @@ from stagedrone_jax.io.serialize import dumps_json
 from stagedrone_jax.io.serialize import num as _num
 from stagedrone_jax.io.writer import atomic_write_text
 from stagedrone_jax.numerics.rootfind import illinois
-from stagedrone_jax.numerics.units import G0, RPM_TO_RAD_S
+from stagedrone_jax.numerics.units import G0
 from stagedrone_jax.system.parts import PartsModel
 from stagedrone_jax.system.staging import StageStatus, reason_text
 
@@ -325,33 +325,25 @@ def _limit(name, value, limit, kind, source) -> dict:
 
 
 @jax.jit
-def _full_throttle_solve(
-    rotor, polar, atmosphere, options, kv_rpm_per_V, resistance_ohm, i0_A, volts
-):
-    """The full-throttle operating point of a rotor on a circuit motor (:func:`_full_throttle`;
-    module-level jit: compiled once per process, on first use)."""
-    kv_si = kv_rpm_per_V * RPM_TO_RAD_S
-
-    def motor_torque_Nm(rpm):
-        # V_m = V_pack: I = (V - omega / Kv_SI) / R, Q = (I - I0) / Kv_SI
-        current = (volts - rpm * RPM_TO_RAD_S / kv_si) / resistance_ohm
-        return (current - i0_A) / kv_si
+def _full_throttle_solve(rotor, polar, atmosphere, options, motor, volts):
+    """The full-throttle operating point of a rotor on a motor with a full-throttle line
+    (:func:`_full_throttle`; module-level jit: compiled once per process, on first use)."""
 
     def excess_Nm(rpm):
         rotor_Nm = hover(rotor, polar, rpm, atmosphere, options, check=False).torque_Nm
-        return motor_torque_Nm(rpm) - rotor_Nm
+        return motor.full_throttle_torque_Nm(volts, rpm) - rotor_Nm
 
     # the motor's torque falls linearly to 0 at its no-load speed Kv (V - I0 R), where the
     # rotor still needs torque; at 5 % of it the motor is near its stall torque
-    rpm_free = (volts - i0_A * resistance_ohm) * kv_rpm_per_V
+    rpm_free = motor.full_throttle_no_load_rpm(volts)
     rpm, bracketed = illinois(excess_Nm, 0.05 * rpm_free, rpm_free, 60)
     perf = hover(rotor, polar, rpm, atmosphere, options, check=False)
     return {
         "rpm": rpm,
         "thrust_N": perf.thrust_N,
         "torque_Nm": perf.torque_Nm,
-        "motor_torque_Nm": motor_torque_Nm(rpm),
-        "current_A": (volts - rpm * RPM_TO_RAD_S / kv_si) / resistance_ohm,
+        "motor_torque_Nm": motor.full_throttle_torque_Nm(volts, rpm),
+        "current_A": motor.full_throttle_current_A(volts, rpm),
         "status": perf.status,
         "bracketed": bracketed,
     }
@@ -359,37 +351,30 @@ def _full_throttle_solve(
 
 def _full_throttle(models) -> dict | str:
     """The full-throttle hover point of one rotor on a circuit motor (Kv, R, I0), or the reason
-    there is none (a string).
+    there is none (a string: ``"no circuit"`` for a motor model without a circuit).
 
     Full throttle: the ESC passes the whole nominal pack voltage, V_m = V_pack (an ideal ESC, no
     pack sag, as the package's throttle = V_m / V_pack). The first-order DC circuit
-    (components/motor.py ``CircuitMotor``) then gives the current I = (V - omega / Kv_SI) / R and
+    (components/motor.py ``CircuitMotor.full_throttle_current_A`` / ``full_throttle_torque_Nm``)
+    then gives the current I = (V - omega / Kv_SI) / R and
     the shaft torque Q_m = (I - I0) / Kv_SI, falling linearly with speed; the rotor's BEMT torque
     (aero/bemt.py ``hover``) rises with it. The rotor runs where they are equal: one root on
     (0.05, 1) x the no-load speed, found by Illinois (numerics/rootfind.py). Returns rpm, thrust
     per rotor [N], rotor and motor torque [N m], current per motor [A], the BEMT status and
     whether the root was bracketed; a solve that did not close (torques apart by more than
-    1e-6 relative, sqrt(eps) in float32) or a failed rotor is a reason, never a number."""
+    1e-6 relative, sqrt(eps) in float32) or a failed rotor is a reason, never a number. Whether
+    the motor has a full throttle at all, and why not, is the motor's own
+    ``full_throttle_reason``."""
     motor = models.motor
-    if not isinstance(motor, CircuitMotor):
-        return "no circuit"
-    volts = float(models.pack.nominal_voltage_V)
-    res = float(motor.resistance_ohm)
-    i0 = float(motor.no_load_current_A)
-    kv = float(motor.kv_rpm_per_V)
-    if not (res > 0 and kv > 0 and volts > i0 * res):
-        return (
-            f"the circuit (Kv {kv:g} rpm/V, R {res:g} ohm, I0 {i0:g} A) at {volts:g} V has no "
-            "finite full-throttle point (R <= 0, or I0 R >= V)"
-        )
+    reason = motor.full_throttle_reason(models.pack.nominal_voltage_V)
+    if reason is not None:
+        return reason
     out = _full_throttle_solve(
         models.rotor,
         models.polar,
         models.atmosphere,
         models.options,
-        motor.kv_rpm_per_V,
-        motor.resistance_ohm,
-        motor.no_load_current_A,
+        motor,
         models.pack.nominal_voltage_V,
     )
     rtol = max(1e-6, math.sqrt(float(np.finfo(np.asarray(out["torque_Nm"]).dtype).eps)))
@@ -435,7 +420,7 @@ def _thrust_to_weight_row(cfg, models, takeoff_kg: float, point) -> dict:
             f"rotor, {point['current_A']:.4g} A per motor{over}",
         )
     t_max = float(models.motor.max_thrust_N)
-    if point == "no circuit" and math.isfinite(t_max):
+    if point == NO_CIRCUIT and math.isfinite(t_max):
         return _limit(
             "thrust_to_weight_full_throttle",
             n_rot * t_max / weight_N,
@@ -448,7 +433,7 @@ def _thrust_to_weight_row(cfg, models, takeoff_kg: float, point) -> dict:
     why = (
         f"motor.model has no circuit (Kv, R, I0) and motor.max_thrust_N is not set: the "
         f"full-throttle thrust cannot be computed; {cite}"
-        if point == "no circuit"
+        if point == NO_CIRCUIT
         else f"{point}; {cite}"
     )
     return _limit("thrust_to_weight_full_throttle", None, limit, "min", why)

@@ -15,9 +15,10 @@ Each model is a final subclass of :class:`AbstractMotor` and computes its own el
 (:meth:`AbstractMotor.power_and_flag`); :func:`electrical_power_W` adds the current / power /
 thrust limit flag common to all. Each model also declares what its power depends on
 (``uses_shaft_power``, ``uses_rpm``), so that a design method can refuse a model that ignores the
-propeller. Units: thrust per motor [N], power per motor [W], rpm [1/min],
-voltage [V] (the nominal pack voltage; battery current = P_elec / V, i.e. an ideal ESC, as in the
-paper, which ignores ESC losses).
+propeller, and whether it has a full-throttle torque-speed line
+(:meth:`AbstractMotor.full_throttle_reason`). Units: thrust per motor [N], power per motor
+[W], rpm [1/min], voltage [V] (the nominal pack voltage; battery current = P_elec / V, i.e. an
+ideal ESC, as in the paper, which ignores ESC losses).
 
 The readers of measured tables (and the shipped T-Motor data) are in
 :mod:`stagedrone_jax.io.motor_tables`.
@@ -42,6 +43,7 @@ __all__ = [
     "CircuitMotor",
     "EfficiencyTable",
     "Motor",
+    "NO_CIRCUIT",
     "PowerTable",
     "electrical_power_W",
     "limits_exceeded",
@@ -53,15 +55,26 @@ def _limit_field():
     return eqx.field(default=math.inf, converter=_f)
 
 
+#: what :meth:`AbstractMotor.full_throttle_reason` says for a model without a circuit
+NO_CIRCUIT = "no circuit"
+
+
+def _torque_circuit(kv_si, resistance_ohm, no_load_current_A, torque_Nm, omega):
+    """(current [A], terminal voltage [V]) of the DC motor circuit delivering ``torque_Nm``
+    [N m] at ``omega`` [rad/s]: I = Q Kv_SI + I0, V_m = I R + omega / Kv_SI (back-EMF 0 at
+    omega <= 0). The one place the circuit's forward equations are written."""
+    current = torque_Nm * kv_si + no_load_current_A
+    back_emf = jnp.where(omega > 0, omega, 0.0) / kv_si
+    return current, current * resistance_ohm + back_emf
+
+
 def _circuit(kv_rpm_per_V, resistance_ohm, no_load_current_A, shaft_power_W, rpm):
     """(current [A], terminal voltage [V], electrical power [W]) of the DC motor circuit."""
     kv_si = kv_rpm_per_V * RPM_TO_RAD_S
     omega = _f(rpm) * RPM_TO_RAD_S
     turning = omega > 0
     torque = jnp.where(turning, _f(shaft_power_W) / jnp.where(turning, omega, 1.0), 0.0)
-    current = torque * kv_si + no_load_current_A
-    back_emf = jnp.where(turning, omega, 0.0) / kv_si
-    voltage = current * resistance_ohm + back_emf
+    current, voltage = _torque_circuit(kv_si, resistance_ohm, no_load_current_A, torque, omega)
     return current, voltage, voltage * current
 
 
@@ -73,6 +86,9 @@ class AbstractMotor(eqx.Module):
     power table, which already contains its own propeller), ``uses_rpm`` is True for a model that
     needs the rotor speed (the circuit model). Every model carries the limits ``max_current_A``,
     ``max_power_W`` and ``max_thrust_N`` (inf = none), checked by :func:`limits_exceeded`.
+    A model says itself whether it has a full-throttle torque-speed line
+    (:meth:`full_throttle_reason`: by default it has none, :class:`CircuitMotor` overrides it
+    and the ``full_throttle_*`` line methods).
     """
 
     uses_shaft_power: eqx.AbstractClassVar[bool]
@@ -124,6 +140,37 @@ class AbstractMotor(eqx.Module):
         power, _ = self.power_and_flag(shaft_power_W, thrust_N, rpm, voltage_V)
         shaft = _f(shaft_power_W)
         return (shaft > 0) & (shaft > power * (1.0 + 1e-9))
+
+    # Full throttle: the ESC passes the whole supply voltage to the motor (V_m = V). Only a
+    # model with a torque-speed line at a given voltage (the circuit) has such a point; the
+    # others say why not, and their line methods raise.
+
+    def full_throttle_reason(self, voltage_V) -> str | None:
+        """Why this motor has no full-throttle torque-speed line at ``voltage_V`` [V], or None
+        when it has one (then :meth:`full_throttle_torque_Nm`, :meth:`full_throttle_current_A`
+        and :meth:`full_throttle_no_load_rpm` apply). Python-side (not traceable): reads the
+        motor's parameters as floats.
+
+        The default is :data:`NO_CIRCUIT` (``"no circuit"``): a table model (efficiency or
+        power vs thrust) has no torque-speed line, so no full throttle; :class:`CircuitMotor`
+        overrides it."""
+        return NO_CIRCUIT
+
+    def full_throttle_torque_Nm(self, voltage_V, rpm) -> Array:
+        """Shaft torque [N m] the motor delivers at ``rpm`` with ``voltage_V`` [V] across it.
+        Raises NotImplementedError for a model without full throttle
+        (:meth:`full_throttle_reason`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no full throttle ({NO_CIRCUIT})")
+
+    def full_throttle_current_A(self, voltage_V, rpm) -> Array:
+        """Motor current [A] at ``rpm`` with ``voltage_V`` [V] across it. Raises
+        NotImplementedError for a model without full throttle (:meth:`full_throttle_reason`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no full throttle ({NO_CIRCUIT})")
+
+    def full_throttle_no_load_rpm(self, voltage_V) -> Array:
+        """Speed [rpm] at which the full-throttle torque falls to 0. Raises
+        NotImplementedError for a model without full throttle (:meth:`full_throttle_reason`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no full throttle ({NO_CIRCUIT})")
 
 
 class EfficiencyTable(AbstractMotor):
@@ -265,6 +312,57 @@ class CircuitMotor(AbstractMotor):
     def back_emf_V(self, rpm) -> Array:
         """Back-EMF [V] at ``rpm``."""
         return jnp.maximum(_f(rpm), 0.0) * RPM_TO_RAD_S / self.kv_SI
+
+    def voltage_for_torque_V(self, torque_Nm, rpm) -> Array:
+        """Terminal voltage [V] the motor needs to deliver shaft torque ``torque_Nm`` [N m] at
+        ``rpm``: V_m = omega / Kv_SI + R (Q Kv_SI + I0) = omega Kt + R (Q / Kt + I0) with the
+        torque constant Kt = 1 / Kv_SI (the circuit of :meth:`operating_point` in torque
+        rather than shaft power; back-EMF 0 at rpm <= 0). A design that sizes the winding for a
+        pack voltage solves ``voltage_for_torque_V(Q, rpm) = V`` (components/scaling.py
+        ``full_throttle_kv_rpm_per_V``). Pure JAX; broadcasts; differentiable in every field."""
+        _, voltage = _torque_circuit(
+            self.kv_SI,
+            self.resistance_ohm,
+            self.no_load_current_A,
+            _f(torque_Nm),
+            _f(rpm) * RPM_TO_RAD_S,
+        )
+        return voltage
+
+    def full_throttle_reason(self, voltage_V) -> str | None:
+        """None where the circuit has a finite full-throttle point at ``voltage_V`` [V]
+        (R > 0, Kv > 0 and I0 R < V: the motor then delivers torque from stall up to its
+        no-load speed), else the reason (a string naming Kv, R, I0 and V)."""
+        volts = float(voltage_V)
+        res = float(self.resistance_ohm)
+        i0 = float(self.no_load_current_A)
+        kv = float(self.kv_rpm_per_V)
+        if not (res > 0 and kv > 0 and volts > i0 * res):
+            return (
+                f"the circuit (Kv {kv:g} rpm/V, R {res:g} ohm, I0 {i0:g} A) at {volts:g} V has "
+                "no finite full-throttle point (R <= 0, or I0 R >= V)"
+            )
+        return None
+
+    def full_throttle_current_A(self, voltage_V, rpm) -> Array:
+        """Motor current [A] with the whole ``voltage_V`` [V] across the motor at ``rpm``:
+        the circuit V = omega / Kv_SI + I R solved for I = (V - omega / Kv_SI) / R (back-EMF 0
+        at rpm <= 0); it falls linearly with speed. Pure JAX; broadcasts."""
+        return (_f(voltage_V) - self.back_emf_V(rpm)) / self.resistance_ohm
+
+    def full_throttle_torque_Nm(self, voltage_V, rpm) -> Array:
+        """Shaft torque [N m] with the whole ``voltage_V`` [V] across the motor at ``rpm``:
+        I = Q Kv_SI + I0 solved for Q = (I - I0) / Kv_SI with the current of
+        :meth:`full_throttle_current_A`; it falls linearly from the stall torque to 0 at
+        :meth:`full_throttle_no_load_rpm`. Pure JAX; broadcasts."""
+        return (self.full_throttle_current_A(voltage_V, rpm) - self.no_load_current_A) / (
+            self.kv_SI
+        )
+
+    def full_throttle_no_load_rpm(self, voltage_V) -> Array:
+        """No-load speed [rpm] at ``voltage_V`` [V], where the full-throttle torque is 0
+        (I = I0): Kv (V - I0 R). Pure JAX; broadcasts."""
+        return (_f(voltage_V) - self.no_load_current_A * self.resistance_ohm) * self.kv_rpm_per_V
 
     def efficiency(self, shaft_power_W, rpm) -> Array:
         """Motor efficiency P_shaft / P_elec (0 where P_elec is 0)."""

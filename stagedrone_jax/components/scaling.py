@@ -294,7 +294,9 @@ def full_throttle_kv_rpm_per_V(
     """Kv [rpm/V] with which a motor of ``law`` and nominal torque ``torque_nom_Nm`` delivers
     ``torque_Nm`` [N m] at ``rpm`` with the whole ``voltage_V`` [V] across it (full throttle).
 
-    The first-order DC circuit (components/motor.py): V = omega Kt + R(Kt) (Q / Kt + I0(Kt)),
+    The first-order DC circuit, :meth:`CircuitMotor.voltage_for_torque_V
+    <stagedrone_jax.components.motor.CircuitMotor.voltage_for_torque_V>` of the motor wound for
+    Kt: V = omega Kt + R(Kt) (Q / Kt + I0(Kt)),
     with R and I0 from the law at (T_nom, Kt). The back-EMF term grows with Kt, the I R term
     too (R ~ Kt^2, I0 ~ 1/Kt for the theory exponents: then the right side is linear in Kt), so
     the root is unique; Newton from the no-load guess V / omega, 8 steps (one for the theory
@@ -306,11 +308,14 @@ def full_throttle_kv_rpm_per_V(
     """
     volts = _f(voltage_V)
     omega = _f(rpm) * RPM_TO_RAD_S
-    q = _f(torque_Nm)
 
     def residual_V(kt):
-        r = law.resistance_ohm(torque_nom_Nm, kt)
-        return omega * kt + r * (q / kt + law.no_load_current_A(torque_nom_Nm, kt)) - volts
+        motor = CircuitMotor(
+            kv_rpm_per_V=kv_from_kt(kt),
+            resistance_ohm=law.resistance_ohm(torque_nom_Nm, kt),
+            no_load_current_A=law.no_load_current_A(torque_nom_Nm, kt),
+        )
+        return motor.voltage_for_torque_V(torque_Nm, rpm) - volts
 
     kt = jax.lax.stop_gradient(volts / omega)
     for _ in range(n_newton):
