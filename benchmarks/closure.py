@@ -5,9 +5,12 @@ runs): compile time and run time (median of repeats) of the fixed-take-off sweep
 (``staging.sweep_target``) and the closure sweep (``closure.sweep_closure``) on the same power
 curve, their ratio (goal: closure at most 3x), and the whole-process wall time of
 ``stagedrone sweep`` with ``mission.sizing = "closure"`` on the 7 kg case (persistent cache warm,
-the user's view). Writes ``benchmarks/closure.json`` and ``benchmarks/CLOSURE.md``.
+the user's view), and the whole-process wall time of ``stagedrone optimize
+configs/closure_7kg.toml`` (closure with scaled parts, its own ``[optimize]`` settings), with an
+empty compilation cache (compile included: the issue's goal, at most 60 s on 2 cores) and then
+warm. Writes ``benchmarks/closure.json`` and ``benchmarks/CLOSURE.md``.
 
-    python benchmarks/closure.py [--repeats N]
+    python benchmarks/closure.py [--repeats N] [--optimize-runs N]
 """
 
 from __future__ import annotations
@@ -105,10 +108,40 @@ def _cli_wall(repeats: int) -> dict:
     }
 
 
+def _cli_optimize(runs: int) -> dict:
+    """``stagedrone optimize configs/closure_7kg.toml``, whole process: first with an empty
+    compilation cache (compile included), then ``runs - 1`` more with that cache warm."""
+    walls = []
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "MPLBACKEND": "Agg", "STAGEDRONE_CACHE_DIR": f"{tmp}/cache"}
+        for i in range(max(runs, 1)):
+            t0 = time.perf_counter()
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "stagedrone_jax",
+                    "optimize",
+                    str(REPO / "configs" / "closure_7kg.toml"),
+                    "--out",
+                    f"{tmp}/opt{i}",
+                    "--no-progress",
+                ],
+                check=True,
+                capture_output=True,
+                env=env,
+            )
+            walls.append(time.perf_counter() - t0)
+    return {"cold_s": walls[0], "warm_runs_s": walls[1:]}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20, help="timed runs per engine (median)")
     ap.add_argument("--cli-repeats", type=int, default=3, help="warm whole-process runs")
+    ap.add_argument(
+        "--optimize-runs", type=int, default=2, help="optimize runs (the first one cold)"
+    )
     args = ap.parse_args()
     result = {
         "machine": {
@@ -119,6 +152,7 @@ def main() -> int:
         },
         "engine": {case: _engine(case, args.repeats) for case in CASES},
         "cli_sweep_closure_7kg": _cli_wall(args.cli_repeats),
+        "cli_optimize_closure_7kg": _cli_optimize(args.optimize_runs),
     }
     (HERE / "closure.json").write_text(json.dumps(result, indent=2) + "\n")
     lines = [
@@ -144,6 +178,15 @@ def main() -> int:
         f"`stagedrone sweep` (7 kg, closure sizing), whole process: first run {w['first_s']:.2f} s "
         f"(cache as found), warm median {w['warm_median_s']:.2f} s over "
         f"{len(w['warm_runs_s'])} runs.",
+        "",
+    ]
+    o = result["cli_optimize_closure_7kg"]
+    warm = ", ".join(f"{x:.1f} s" for x in o["warm_runs_s"]) or "not run"
+    lines += [
+        "`stagedrone optimize configs/closure_7kg.toml` (closure, scaled parts, 5 design "
+        "variables, 10 stage counts x 2 starts x 150 steps, both phases, a 3^5 grid), whole "
+        f"process: empty cache {o['cold_s']:.1f} s (goal <= 60 s, compile included), warm "
+        f"cache {warm}.",
         "",
     ]
     (HERE / "CLOSURE.md").write_text("\n".join(lines))

@@ -69,7 +69,8 @@ def main():
             set_value("m300_no_payload", "pitch_075_deg", p)
     eta0 = 0.85
     for name in CONFIGS.glob("*.toml"):
-        set_value(name.stem, "efficiency", eta0)
+        if re.search(r"^efficiency\s*=", name.read_text(), flags=re.M):  # constant-efficiency cases
+            set_value(name.stem, "efficiency", eta0)
     e7 = single_min("paper_7kg")
     eta7 = round(eta0 * 66.0 / e7, 4)
     em = single_min("m300_payload")

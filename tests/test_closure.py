@@ -275,8 +275,9 @@ def test_run_case_reports_takeoff_with_closure_and_ballast_with_fixed_takeoff(tm
 
 
 def test_closure_refused_clearly_where_not_supported_yet(tmp_path):
-    """optimize and the Monte Carlo run the fixed take-off model: with closure sizing they say
-    so (ConfigError naming mission.sizing) before any work, instead of silently ignoring it."""
+    """The Monte Carlo runs the fixed take-off model: with closure sizing it says so
+    (ConfigError naming mission.sizing) before any work, instead of silently ignoring it.
+    optimize takes closure: its problem minimises the closed take-off mass."""
     from conftest import SMALL_CASE_TOML
 
     from stagedrone_jax.app.case import run_case
@@ -286,7 +287,10 @@ def test_closure_refused_clearly_where_not_supported_yet(tmp_path):
     path = tmp_path / "case.toml"
     path.write_text(SMALL_CASE_TOML.replace("[mission]", '[mission]\nsizing = "closure"'))
     cfg = load_config(path)
-    for call in (lambda: problem_from_config(cfg), lambda: run_case(cfg, samples=8)):
-        with pytest.raises(ConfigError) as info:
-            call()
-        assert info.value.key == "mission.sizing" and "closure" in str(info.value)
+    with pytest.raises(ConfigError) as info:
+        run_case(cfg, samples=8)
+    assert info.value.key == "mission.sizing" and "closure" in str(info.value)
+    problem = problem_from_config(cfg)
+    assert problem.sizing == "closure" and problem.objective_name == "takeoff_mass_kg"
+    # given parts: the dry mass is fixed, so the design has the propeller's four variables
+    assert problem.design_names == ("radius_m", "solidity", "twist_deg", "pitch_075_deg")

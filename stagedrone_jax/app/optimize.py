@@ -21,7 +21,6 @@ from tqdm import tqdm
 from stagedrone_jax.analyses.codesign import (
     ACTIVE_TOL,
     CONSTRAINT_NAMES,
-    DESIGN_NAMES,
     FEASIBILITY_TOL,
     STAGE_CONSTRAINTS,
     CodesignProblem,
@@ -30,12 +29,12 @@ from stagedrone_jax.analyses.codesign import (
     OptState,
     best_lane,
     best_per_stage_count,
-    design_vector,
     evaluate_lanes,
     grid_search,
     initial_state,
     n_multipliers,
     optimize,
+    sized_vehicle,
 )
 from stagedrone_jax.app.plots import new_figure
 from stagedrone_jax.io.config import config_to_toml
@@ -54,6 +53,7 @@ from stagedrone_jax.io.writer import (
     verify_output,
     write_manifest,
 )
+from stagedrone_jax.numerics.units import G0
 from stagedrone_jax.system.staging import reason_text
 
 
@@ -75,24 +75,14 @@ def entry_dict(problem: CodesignProblem, ev_i, design_vec, n_stages: int) -> dic
     """One evaluated design as a JSON-able dict (standard types; non-finite -> None)."""
     n = int(n_stages)
     g = np.asarray(ev_i.g)
+    names = problem.design_names
     bounds = {}
-    for k, name in enumerate(DESIGN_NAMES):
+    for k, name in enumerate(names):
         lo, hi = float(problem.lower[k]), float(problem.upper[k])
         v = float(design_vec[k])
         tol = 1e-6 * (hi - lo)
         bounds[name] = "upper" if v >= hi - tol else "lower" if v <= lo + tol else None
-    limits = {
-        "radius": float(problem.upper[0]),
-        "tip_mach": float(problem.max_tip_mach),
-        "blade_loading": float(problem.models.vehicle.stall_ct_over_sigma),
-        "motor_current": float(problem.models.motor.max_current_A),
-        "motor_power": float(problem.models.motor.max_power_W),
-        "motor_thrust": float(problem.models.motor.max_thrust_N),
-        "pack_capacity_min": float(problem.models.pack.capacity_range_mAh[0]),
-        "pack_capacity_max": float(problem.models.pack.capacity_range_mAh[1]),
-        "battery_budget": float(problem.models.vehicle.battery_budget_kg)
-        - float(problem.models.losses.rack_mass_kg),  # the budget the sweep checks
-    }
+    limits = dict(zip(CONSTRAINT_NAMES, np.asarray(ev_i.limits).tolist(), strict=True))
     cap = np.asarray(ev_i.capacity_mAh)[:n]
     values = {
         "radius": float(design_vec[0]),
@@ -116,13 +106,13 @@ def entry_dict(problem: CodesignProblem, ev_i, design_vec, n_stages: int) -> dic
         for k, name in enumerate(CONSTRAINT_NAMES)
     }
     status = int(ev_i.status)
-    return {
+    out = {
         "stages": n,
         "total_battery_mass_kg": _num(ev_i.total_battery_mass_kg),
         "endurance_min": _num(float(ev_i.endurance_h) * 60.0),
         "feasible": bool(ev_i.feasible),
         "status_reason": reason_text(status) or None,
-        "design": {k: _num(design_vec[i]) for i, k in enumerate(DESIGN_NAMES)},
+        "design": {k: _num(design_vec[i]) for i, k in enumerate(names)},
         "design_at_bound": bounds,
         "durations_min": [_num(x * 60.0, 12) for x in np.asarray(ev_i.durations_h)[:n]],
         "pack_mass_kg": [_num(x) for x in np.asarray(ev_i.pack_mass_kg)[:n]],
@@ -130,10 +120,55 @@ def entry_dict(problem: CodesignProblem, ev_i, design_vec, n_stages: int) -> dic
         "constraints": constraints,
         "active_constraints": [k for k, c in constraints.items() if c["active"]],
     }
+    if problem.sizing == "closure" or problem.parts is not None:
+        w1 = float(ev_i.takeoff_mass_kg)
+        t_full = float(ev_i.full_throttle_thrust_N)
+        n_rot = float(problem.models.vehicle.n_rotors)
+        tw = n_rot * t_full / (w1 * G0) if math.isfinite(t_full) and w1 > 0 else None
+        out.update(
+            takeoff_mass_kg=_num(w1),
+            dry_mass_kg=_num(ev_i.dry_mass_kg),
+            sizing_mass_kg=_num(ev_i.sizing_mass_kg),
+            thrust_to_weight_full_throttle=_num(tw) if tw is not None else None,
+        )
+    return out
 
 
 def _index(evs, i):
     return jax.tree_util.tree_map(lambda a: np.asarray(a)[i], evs)
+
+
+@jax.jit
+def _sized_parts(problem, design_vecs):
+    return jax.vmap(lambda v: sized_vehicle(problem, v)[2])(design_vecs)
+
+
+def parts_dict(sized_i) -> dict:
+    """The parts sized for one design (scaled parts) as a JSON-able dict."""
+    m = sized_i.motor
+    return {
+        "motors_kg": _num(sized_i.motors_kg),
+        "escs_kg": _num(sized_i.escs_kg),
+        "blades_kg": _num(sized_i.blades_kg),
+        "frame_kg": _num(sized_i.frame_kg),
+        "parts_kg": _num(sized_i.parts_kg),
+        "motor_kv_rpm_per_V": _num(m.circuit.kv_rpm_per_V),
+        "motor_resistance_ohm": _num(m.circuit.resistance_ohm),
+        "motor_max_torque_Nm": _num(m.max_torque_Nm),
+        "full_throttle_rpm": _num(sized_i.rpm_max),
+        "arm_length_m": _num(sized_i.arm_length_m),
+        "all_laws_in_range": bool(sized_i.all_in_range),
+        "laws_out_of_range": [
+            law
+            for law, ok in (
+                ("motor", sized_i.motor_in_range),
+                ("ESC", sized_i.esc_in_range),
+                ("blade", sized_i.blades_in_range),
+                ("frame", sized_i.frame_in_range),
+            )
+            if not bool(ok)
+        ],
+    }
 
 
 def phase_entries(problem: CodesignProblem, design_vecs, logits, n_stages):
@@ -143,6 +178,10 @@ def phase_entries(problem: CodesignProblem, design_vecs, logits, n_stages):
         entry_dict(problem, _index(evs, i), np.asarray(design_vecs)[i], int(n_stages[i]))
         for i in range(len(n_stages))
     ]
+    if problem.parts is not None:
+        sized = _sized_parts(problem, jnp.asarray(design_vecs))
+        for i, e in enumerate(out):
+            e["parts"] = parts_dict(_index(sized, i))
     feas = np.asarray(evs.feasible)
     obj = np.where(feas, np.asarray(evs.objective), np.nan)
     if not feas.any():
@@ -166,7 +205,9 @@ def per_stage_best(problem: CodesignProblem, result: CodesignResult):
 
 def optimized_config(cfg, design_vec, durations_min, note: str = ""):
     """``cfg`` with the optimised propeller and the allocation as ``mission.durations_min``
-    (target mode: `stagedrone sweep` evaluates exactly that allocation)."""
+    (target mode: `stagedrone sweep` evaluates exactly that allocation); a fifth design entry
+    (closure with scaled parts) is the maximum take-off mass the parts are sized for,
+    ``vehicle.takeoff_mass_kg``."""
     rotor = dataclasses.replace(
         cfg.rotor,
         radius_m=float(design_vec[0]),
@@ -190,7 +231,10 @@ def optimized_config(cfg, design_vec, durations_min, note: str = ""):
             f"{cfg.case.description} -- co-designed by stagedrone optimize. {note}"
         ).strip(),
     )
-    return dataclasses.replace(cfg, rotor=rotor, mission=mission, case=case)
+    vehicle = cfg.vehicle
+    if len(design_vec) > 4:
+        vehicle = dataclasses.replace(vehicle, takeoff_mass_kg=float(design_vec[4]))
+    return dataclasses.replace(cfg, rotor=rotor, mission=mission, case=case, vehicle=vehicle)
 
 
 CHECKPOINT_NAME = "optimize_checkpoint.npz"
@@ -253,7 +297,7 @@ def _check_arrays(path, data: dict, problem: CodesignProblem, settings, phases) 
     if "grid_objective" in data:
         for key, shape in (
             ("grid_objective", ()),
-            ("grid_design", (4,)),
+            ("grid_design", (len(problem.design_names),)),
             ("grid_n_stages", ()),
             ("grid_fractions", (n,)),
             ("grid_n_evaluations", ()),
@@ -268,7 +312,7 @@ def _check_arrays(path, data: dict, problem: CodesignProblem, settings, phases) 
             m = lanes.shape[0]
             need(f"{name}_done", (), "b")
             need(f"{name}_best_obj", (m,))
-            need(f"{name}_best_design", (m, 4))
+            need(f"{name}_best_design", (m, len(problem.design_names)))
             need(f"{name}_best_logits", (m, n))
             need(f"{name}_n_evaluations", (), "iu")
             need(f"{name}_multipliers", (m, n_multipliers(problem)))
@@ -381,12 +425,17 @@ def run_optimize(cfg, out_dir, *, resume: bool = False, progress: bool = True) -
 
     if "grid_objective" not in data:
         if progress:
-            print(f"grid search: {o.grid_points}^4 designs x stage counts x allocations ...")
+            print(
+                f"grid search: {o.grid_points}^{len(problem.design_names)} designs x stage "
+                "counts x allocations ..."
+            )
         grid = grid_search(problem, o.grid_points, alloc_resolution=o.grid_alloc_resolution)
         data.update(
             grid_objective=np.asarray(grid["objective"]),
             grid_design=np.asarray(
-                grid["design"] if grid["design"] is not None else np.full(4, np.nan)
+                grid["design"]
+                if grid["design"] is not None
+                else np.full(len(problem.design_names), np.nan)
             ),
             grid_n_stages=np.asarray(grid["n_stages"] or 0),
             grid_fractions=np.asarray(
@@ -522,6 +571,14 @@ def _bound_key(cfg, name: str, which: str) -> str:
             if o.min_radius_m is not None
             else "optimize.min_radius_m (unset: half the radius upper bound)"
         )
+    if name == "takeoff_mass_kg":
+        if which == "upper":
+            return "vehicle.takeoff_mass_kg (the maximum take-off mass)"
+        return (
+            "optimize.min_takeoff_mass_kg"
+            if o.min_takeoff_mass_kg is not None
+            else "optimize.min_takeoff_mass_kg (unset: vehicle.payload_kg + vehicle.other_kg)"
+        )
     key = {"solidity": "solidity_range", "twist_deg": "twist_range_deg"}.get(
         name, "pitch_range_deg"
     )
@@ -592,12 +649,15 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
     """The ``optimize.json`` document from the grid and the optimiser results."""
     n = problem.max_stages
     counts = np.arange(1, n + 1)
-    base_vec = np.broadcast_to(np.asarray(design_vector(problem.baseline)), (n, 4))
+    base = np.asarray(problem.baseline_vector())
+    base_vec = np.broadcast_to(base, (n, len(base)))
     base_entries, bj = phase_entries(problem, base_vec, np.zeros((n, n)), counts)
-    key = "total_battery_mass_kg" if problem.mode == "target" else "endurance_min"
+    key = problem.objective_name
     doc = {
         "case": cfg.case.name,
         "mode": problem.mode,
+        "sizing": problem.sizing,
+        "parts": "scaled" if problem.parts is not None else "given",
         "objective": key,
         "sense": "minimise" if problem.mode == "target" else "maximise",
         "units": {"mass": "kg", "endurance": "min", "length": "m", "angle": "deg"},
@@ -606,7 +666,8 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
         else None,
         "stage_counts": counts.tolist(),
         "box": {
-            k: [_num(problem.lower[i]), _num(problem.upper[i])] for i, k in enumerate(DESIGN_NAMES)
+            k: [_num(problem.lower[i]), _num(problem.upper[i])]
+            for i, k in enumerate(problem.design_names)
         },
         "constraint_names": list(CONSTRAINT_NAMES),
         "active_tolerance": ACTIVE_TOL,
@@ -642,7 +703,8 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
         "stages": int(data["grid_n_stages"]) or None,
         key: _num(grid_nat) if grid_nat is not None else None,
         "design": {
-            k: _num(v) for k, v in zip(DESIGN_NAMES, np.asarray(data["grid_design"]), strict=True)
+            k: _num(v)
+            for k, v in zip(problem.design_names, np.asarray(data["grid_design"]), strict=True)
         }
         if grid_nat is not None
         else None,
@@ -691,8 +753,22 @@ def build_document(cfg, problem: CodesignProblem, data: dict, results: dict) -> 
         "multiplier_note": "constraints[...].multiplier: sum over stages of the final "
         "multipliers of the best lane (normalised objective per unit relative relaxation)",
     }
-    doc["warnings"] = bound_warnings(cfg, doc)
+    doc["warnings"] = bound_warnings(cfg, doc) + parts_warnings(doc)
     return doc
+
+
+def parts_warnings(doc: dict) -> list[str]:
+    """A console line when the optimised design's parts lie outside the catalogue span of a
+    scaling law: their masses and motor constants are then extrapolated (docs/scaling.md)."""
+    parts = doc.get("optimized", {}).get("parts") or {}
+    out = parts.get("laws_out_of_range") or []
+    if not out:
+        return []
+    return [
+        f"warning: the optimized design's parts lie outside the catalogue span of the "
+        f"{', '.join(out)} scaling law{'s' if len(out) > 1 else ''} (docs/scaling.md): their "
+        "masses and constants are extrapolated there"
+    ]
 
 
 def _axis_label(key: str) -> str:

@@ -13,32 +13,29 @@ from stagedrone_jax.analyses.calibration import (
     CalibrationModel,
 )
 from stagedrone_jax.analyses.codesign import CodesignProblem, make_problem
-from stagedrone_jax.io.builders import build_models, design_from_config
+from stagedrone_jax.io.builders import build_models, build_models_and_parts, design_from_config
 from stagedrone_jax.io.config import ConfigError
+from stagedrone_jax.system.parts import PartsModel
 
 __all__ = ["calibration_model_from_config", "problem_from_config"]
 
 
 def problem_from_config(cfg, **overrides) -> CodesignProblem:
     """The co-design problem of a config (its ``[optimize]`` section; keyword overrides win)."""
-    if cfg.mission.mode == "target" and cfg.mission.sizing == "closure":
-        raise ConfigError(
-            str(cfg.source_path or "<config>"),
-            "mission.sizing",
-            "mission.sizing = 'closure' is not supported by optimize yet (it optimises at the "
-            "fixed take-off mass); use sizing = 'fixed_takeoff', or `stagedrone sweep` for the "
-            "closed vehicle",
-        )
-    if cfg.vehicle.parts == "scaled":
-        raise ConfigError(
-            str(cfg.source_path or "<config>"),
-            "vehicle.parts",
-            "vehicle.parts = 'scaled' is not supported by optimize yet (its design changes the "
-            "rotor, which would resize the parts); use vehicle.parts = 'given'",
-        )
     opt = cfg.optimize
-    models = build_models(cfg)
+    models, _ = build_models_and_parts(cfg)
+    if not models.motor.uses_shaft_power:
+        raise ConfigError(
+            str(cfg.source_path or "<config>"),
+            "motor.model",
+            f"motor.model = {cfg.motor.model!r} is refused by optimize: its electrical power is "
+            "that of the propeller it was measured with, whatever the design, so the design "
+            "gradient is zero and every propeller looks as good; use motor.model = 'circuit' "
+            "(or 'scaled' with vehicle.parts = 'scaled') to co-design",
+        )
     design, shape = design_from_config(cfg)
+    v = cfg.vehicle
+    scaled = v.parts == "scaled"
     kw = dict(
         mode=cfg.mission.mode,
         target_h=(cfg.mission.endurance_target_min or 0.0) / 60.0,
@@ -49,6 +46,11 @@ def problem_from_config(cfg, **overrides) -> CodesignProblem:
         twist_range_deg=tuple(opt.twist_range_deg),
         pitch_range_deg=tuple(opt.pitch_range_deg),
         max_tip_mach=opt.max_tip_mach,
+        sizing=cfg.mission.sizing if cfg.mission.mode == "target" else "fixed_takeoff",
+        parts=PartsModel.default(thrust_to_weight=v.thrust_to_weight) if scaled else None,
+        fixed_mass_kg=v.payload_kg + v.other_kg if scaled else None,
+        scaled_motor=cfg.motor.model == "scaled",
+        min_takeoff_mass_kg=opt.min_takeoff_mass_kg,
     )
     kw.update(overrides)
     return make_problem(models, shape, design, **kw)

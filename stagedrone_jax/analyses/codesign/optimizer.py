@@ -20,10 +20,9 @@ from stagedrone_jax.analyses.codesign.problem import (
     CodesignProblem,
     Evaluation,
     design_of,
-    design_vector,
-    evaluate,
+    design_propulsion,
+    evaluate_vector,
     evaluate_with,
-    propulsion_for,
 )
 
 # --------------------------------------------------------------------------------------------
@@ -133,18 +132,15 @@ def _signed_objective(problem, ev: Evaluation):
 
 
 def _lane_loss(problem, fixed_design: bool, u, z, n_stages, lam, mu, margin):
-    if fixed_design:
-        design = problem.baseline
-    else:
-        design = design_of(box_to_design(problem, u))
-    ev = evaluate(problem, design, z, n_stages)
+    vec = problem.baseline_vector() if fixed_design else box_to_design(problem, u)
+    ev = evaluate_vector(problem, vec, z, n_stages)
     obj = _signed_objective(problem, ev)
     c = lane_constraints(problem, ev, n_stages, margin)
     return augmented_lagrangian(obj, c, lam, mu), (obj, ev, c)
 
 
 def box_to_design(problem: CodesignProblem, u) -> Array:
-    """Design vector of box coordinates ``u`` in [0, 1]^4 (clipped into the box)."""
+    """Design vector of box coordinates ``u`` in [0, 1]^n_design (clipped into the box)."""
     lo, hi = problem.lower, problem.upper
     return jnp.clip(lo + u * (hi - lo), lo, hi)
 
@@ -158,7 +154,7 @@ class OptState(eqx.Module):
     """Optimiser state for all lanes (leading axis = lane); plain arrays, checkpointable."""
 
     step: Array
-    u: Array  # (L, 4) design in [0, 1] box coordinates
+    u: Array  # (L, n_design) design in [0, 1] box coordinates
     z: Array  # (L, I_max) allocation logits
     adam: tuple
     best_obj: Array  # (L,) best feasible normalised objective (inf = none yet)
@@ -178,9 +174,9 @@ def initial_state(problem: CodesignProblem, settings: OptimizerSettings, fixed_d
     n_starts = 1 if fixed_design else settings.n_starts
     n_lane, start = _lanes(problem, n_starts)
     lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
-    base = np.clip((np.asarray(design_vector(problem.baseline)) - lo) / (hi - lo), 0.0, 1.0)
+    base = np.clip((np.asarray(problem.baseline_vector()) - lo) / (hi - lo), 0.0, 1.0)
     rng = np.random.default_rng(settings.seed)
-    starts = np.vstack([base[None], rng.uniform(0.1, 0.9, size=(max(n_starts - 1, 0), 4))])
+    starts = np.vstack([base[None], rng.uniform(0.1, 0.9, size=(max(n_starts - 1, 0), len(lo)))])
     u = starts[start]
     z = np.zeros((len(n_lane), problem.max_stages))
     params = (jnp.asarray(u), jnp.asarray(z))
@@ -269,7 +265,7 @@ class CodesignResult(eqx.Module):
 
     n_lane: Array  # (L,) stage count of each lane
     best_obj: Array  # (L,) best feasible normalised objective (inf = none)
-    best_design: Array  # (L, 4) design variables
+    best_design: Array  # (L, n_design) design variables
     best_logits: Array  # (L, I_max)
     history_obj: Array  # (steps, L) normalised objective (without penalty)
     history_violation: Array  # (steps, L) largest constraint violation (0 = feasible)
@@ -324,7 +320,7 @@ def optimize(
         if callback is not None:
             callback(state, (hist_obj, hist_viol))
     if fixed_design:
-        design = jnp.broadcast_to(design_vector(problem.baseline), state.best_u.shape)
+        design = jnp.broadcast_to(problem.baseline_vector(), state.best_u.shape)
     else:
         design = box_to_design(problem, state.best_u)
     return CodesignResult(
@@ -400,11 +396,11 @@ def allocation_table(max_stages: int, resolution: int = 8, free_up_to: int = 3):
 def _grid_eval(problem, designs, fractions, n_stages, *, batch):
     def one_design(vec):
         design = design_of(vec)
-        vehicle, prop = propulsion_for(problem, design)
+        vehicle, prop, sized = design_propulsion(problem, vec)
 
         def one_alloc(frac, n):
             active = jnp.arange(problem.max_stages) < n
-            ev = evaluate_with(problem, design, vehicle, prop, frac, active)
+            ev = evaluate_with(problem, design, vehicle, prop, frac, active, sized)
             return jnp.where(ev.feasible, _signed_objective(problem, ev), jnp.inf)
 
         return jax.vmap(one_alloc)(fractions, n_stages)
@@ -469,6 +465,6 @@ def logits_of_fractions(fractions) -> Array:
 
 @jax.jit
 def evaluate_lanes(problem, design_vecs, logits, n_stages):
-    return jax.vmap(lambda v, z, n: evaluate(problem, design_of(v), z, n))(
+    return jax.vmap(lambda v, z, n: evaluate_vector(problem, v, z, n))(
         design_vecs, logits, n_stages
     )

@@ -276,6 +276,19 @@ class OptimizeConfig:
         min_inclusive=False,
         range_note="< max_radius_m",
     )
+    min_takeoff_mass_kg: float | None = key(
+        None,
+        unit="kg",
+        doc=(
+            "Closure with scaled parts: the lightest maximum take-off mass the parts may be "
+            "sized for (a design variable; its upper bound is vehicle.takeoff_mass_kg). Absent "
+            "= vehicle.payload_kg + vehicle.other_kg (nothing lighter carries them)."
+        ),
+        min=0.0,
+        max=100000.0,
+        min_inclusive=False,
+        range_note="< vehicle.takeoff_mass_kg",
+    )
     solidity_range: tuple[float, ...] = key(
         (0.03, 0.25), unit="-", doc="Solidity bounds [low, high].", min=0.005, max=0.5
     )

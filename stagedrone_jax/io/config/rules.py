@@ -153,6 +153,15 @@ def _optimize_checks(values: dict[str, dict[str, Any]], bad: dict[str, set[str]]
                 f"optimize.min_radius_m = {fmt_value(lo)} is out of range: allowed "
                 f"< the frame limit {top:g} m (optimize.max_radius_m, else rotor.radius_m)",
             )
+    w = o.get("min_takeoff_mass_kg")
+    w_max = values["vehicle"].get("takeoff_mass_kg")
+    if "min_takeoff_mass_kg" not in bad["optimize"] and w is not None and w_max is not None:
+        if not w < w_max:
+            add(
+                "optimize.min_takeoff_mass_kg",
+                f"optimize.min_takeoff_mass_kg = {fmt_value(w)} is out of range: allowed "
+                f"< vehicle.takeoff_mass_kg = {w_max:g} kg (the maximum take-off mass)",
+            )
 
 
 def _losses_checks(values: dict[str, dict[str, Any]], bad: dict[str, set[str]], add: Any) -> None:

@@ -100,6 +100,7 @@ _STARTER_COMMENTED: dict[str, Any] = {
     "motor.max_power_W": 700.0,
     "motor.max_thrust_N": 40.0,
     "mission.durations_min": [60.0, 50.0, 40.0],
+    "optimize.min_takeoff_mass_kg": 2.0,
     "losses.esc_load_fraction": [0.1, 0.5, 1.0],
     "losses.esc_efficiency_table": [0.85, 0.93, 0.95],
     "losses.esc_rated_current_A": 40.0,
