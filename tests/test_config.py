@@ -272,7 +272,7 @@ def test_solidity_required_without_geometry(tmp_path: Path) -> None:
 
 def test_geometry_file(tmp_path: Path) -> None:
     (tmp_path / "geom").mkdir()
-    (tmp_path / "geom" / "prop.txt").write_text("0.15 0.1 30\n1.0 0.05 10\n")
+    (tmp_path / "geom" / "prop.txt").write_text("0.15 0.1 30\n0.6 0.08 18\n1.0 0.05 10\n")
     rotor = '[rotor]\nradius_m = 0.30\ngeometry_file = "geom/prop.txt"\n'
     text = VALID.split("[rotor]")[0] + rotor + "\n[battery]" + VALID.split("[battery]")[1]
     cfg = load_config(_write(tmp_path, text))
@@ -285,6 +285,28 @@ def test_geometry_file(tmp_path: Path) -> None:
     # missing file
     err = _error(tmp_path, _replace(text, "geom/prop.txt", "geom/nope.txt"))
     assert err.key == "rotor.geometry_file" and "geom/nope.txt" in str(err)
+
+
+def test_geometry_file_states_radius_and_blades(tmp_path: Path) -> None:
+    """An APC PE0 file states its radius (RADIUS: 8.00 in) and blade count: a config may leave
+    rotor.radius_m and rotor.n_blades out; a table in r/R cannot leave out the radius (a clear
+    error at load naming rotor.radius_m); an unreadable file fails at load naming the key."""
+    src = REPO / "tests" / "data" / "uiuc_apc_electric_16x8" / "16x8E-PERF.PE0"
+    pe0 = tmp_path / "three.PE0"  # the same prop said to have 3 blades: the count must come over
+    pe0.write_text(src.read_text().replace("BLADES:  2", "BLADES:  3", 1))
+    head = VALID.split("[rotor]")[0]
+    tail = "\n[battery]" + VALID.split("[battery]")[1]
+    cfg = load_config(_write(tmp_path, head + f'[rotor]\ngeometry_file = "{pe0}"\n' + tail))
+    assert cfg.rotor.radius_m == pytest.approx(8.0 * 0.0254, rel=1e-12)
+    assert cfg.rotor.n_blades == 3
+    again = parse_config(tomllib.loads(config_to_toml(cfg)), source="<round trip>")
+    assert again == cfg
+    (tmp_path / "rr.txt").write_text("0.15 0.1 30\n0.6 0.08 18\n1.0 0.05 10\n")
+    err = _error(tmp_path, head + '[rotor]\ngeometry_file = "rr.txt"\n' + tail)
+    assert err.key == "rotor.radius_m" and "r/R" in str(err)
+    (tmp_path / "bad.txt").write_text("0.15 0.1 30\n")
+    err = _error(tmp_path, head + '[rotor]\nradius_m = 0.2\ngeometry_file = "bad.txt"\n' + tail)
+    assert err.key == "rotor.geometry_file" and "bad.txt" in str(err) and "line" in str(err)
 
 
 def test_paper_battery_cells(tmp_path: Path) -> None:

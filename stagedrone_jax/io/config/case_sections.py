@@ -196,10 +196,28 @@ class VehicleConfig:
 class RotorConfig:
     """``[rotor]``: parametric blade or geometry file; angles in degrees, lengths in metres."""
 
-    radius_m: float = key(
-        REQUIRED, unit="m", doc="Rotor tip radius R.", min=0.01, max=10.0, min_inclusive=False
+    radius_m: float | None = key(
+        None,
+        unit="m",
+        doc=(
+            "Rotor tip radius R. With rotor.geometry_file it may be left out where the file "
+            "states the radius (APC PE0, a table in inches or metres); given, it must agree."
+        ),
+        min=0.01,
+        max=10.0,
+        min_inclusive=False,
+        required_if=NO_GEOMETRY,
     )
-    n_blades: int = key(2, unit="-", doc="Number of blades.", min=2, max=12)
+    n_blades: int = key(
+        2,
+        unit="-",
+        doc=(
+            "Number of blades. With rotor.geometry_file and left out: the file's count where it "
+            "states one (APC PE0), else 2."
+        ),
+        min=2,
+        max=12,
+    )
     solidity: float | None = key(
         None,
         unit="-",

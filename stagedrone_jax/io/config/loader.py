@@ -324,6 +324,7 @@ def parse_config(
             else:
                 values[f.section][f.key] = stored
 
+    _geometry_from_file(values, explicit, bad, add)
     cross_checks(values, bad, add)
 
     if issues:
@@ -332,6 +333,45 @@ def parse_config(
     sections = {sec: cls(**values[sec]) for sec, cls in SECTION_CLASSES.items()}
     src = None if str(source).startswith("<") else Path(source)
     return Config(**sections, source_path=src)
+
+
+def _geometry_from_file(values, explicit, bad, add) -> None:
+    """With ``rotor.geometry_file``: the tip radius and blade count the file states fill
+    ``rotor.radius_m`` and ``rotor.n_blades`` where the config leaves them out (a table in r/R
+    needs ``radius_m``); an unreadable file is reported here, at load, naming file and line.
+    Values given in both places are compared by the rotor builder (they must agree)."""
+    r, bad_r = values["rotor"], bad["rotor"]
+    path = r.get("geometry_file")
+    if path is None or "geometry_file" in bad_r or "radius_m" in bad_r:
+        return
+    from stagedrone_jax.io.geometry_files import GeometryFileError, read_geometry_file
+
+    try:
+        g = read_geometry_file(path, radius_m=r.get("radius_m"))
+    except (GeometryFileError, OSError, ValueError) as exc:
+        add("rotor.geometry_file", f"rotor.geometry_file: {exc}")
+        bad_r.add("geometry_file")
+        return
+    if r.get("radius_m") is None:
+        if g.radius_m is None:
+            add(
+                "rotor.radius_m",
+                f"rotor.radius_m is required with this rotor.geometry_file but missing: "
+                f"{path} ({g.format}) gives the radius as r/R; give the tip radius in metres",
+            )
+            bad_r.add("radius_m")
+        else:
+            r["radius_m"] = float(g.radius_m)
+    if "n_blades" not in explicit["rotor"] and g.n_blades is not None:
+        if not 2 <= g.n_blades <= 12:
+            add(
+                "rotor.n_blades",
+                f"rotor.geometry_file: {path} states {g.n_blades} blades, outside the allowed "
+                "[2, 12] of rotor.n_blades",
+            )
+            bad_r.add("n_blades")
+        else:
+            r["n_blades"] = int(g.n_blades)
 
 
 _LONG_INT = re.compile(r"[0-9_]{4000,}")
