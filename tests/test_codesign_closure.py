@@ -205,6 +205,21 @@ def test_closure_codesign_is_reproducible_after_resume(closure_run, tmp_path):
     assert json.loads((out / "optimize.json").read_text()) == doc
 
 
+def test_optimized_config_at_the_sizing_mass_lower_bound_is_a_valid_config(tmp_path):
+    """A sizing mass that ends at optimize.min_takeoff_mass_kg becomes vehicle.takeoff_mass_kg
+    of optimized.toml; the bound, no longer below the maximum, is dropped so that the written
+    config loads (min_takeoff_mass_kg must be < vehicle.takeoff_mass_kg)."""
+    cfg = _cfg(min_takeoff_mass_kg=3.0)
+    out = optimize_app.optimized_config(cfg, [0.25, 0.06, 20.0, 9.0, 3.0], [30.0, 30.0])
+    assert out.vehicle.takeoff_mass_kg == 3.0 and out.optimize.min_takeoff_mass_kg is None
+    path = tmp_path / "opt.toml"
+    path.write_text(config_to_toml(out))
+    again = load_config(path)
+    assert again.vehicle.takeoff_mass_kg == 3.0 and again.mission.durations_min == (30.0, 30.0)
+    inside = optimize_app.optimized_config(cfg, [0.25, 0.06, 20.0, 9.0, 4.0], [30.0, 30.0])
+    assert inside.optimize.min_takeoff_mass_kg == 3.0
+
+
 def test_closure_toml_parses_with_its_optimize_section():
     import tomllib
 

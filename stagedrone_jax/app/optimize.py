@@ -231,10 +231,16 @@ def optimized_config(cfg, design_vec, durations_min, note: str = ""):
             f"{cfg.case.description} -- co-designed by stagedrone optimize. {note}"
         ).strip(),
     )
-    vehicle = cfg.vehicle
+    vehicle, optimize_cfg = cfg.vehicle, cfg.optimize
     if len(design_vec) > 4:
-        vehicle = dataclasses.replace(vehicle, takeoff_mass_kg=float(design_vec[4]))
-    return dataclasses.replace(cfg, rotor=rotor, mission=mission, case=case, vehicle=vehicle)
+        w_size = float(design_vec[4])
+        vehicle = dataclasses.replace(vehicle, takeoff_mass_kg=w_size)
+        w_lo = optimize_cfg.min_takeoff_mass_kg
+        if w_lo is not None and not w_lo < w_size:  # at its lower bound: a valid config again
+            optimize_cfg = dataclasses.replace(optimize_cfg, min_takeoff_mass_kg=None)
+    return dataclasses.replace(
+        cfg, rotor=rotor, mission=mission, case=case, vehicle=vehicle, optimize=optimize_cfg
+    )
 
 
 CHECKPOINT_NAME = "optimize_checkpoint.npz"
