@@ -19,7 +19,13 @@ LAYERS = ["numerics", "components", "aero", "system", "analyses", "io", "app", "
 ROOT_LAYER = {"_resources": "numerics", "cli": "cli", "__main__": "cli", "__init__": "cli"}
 #: only the command line and the report-section registry import lazily, so that a command
 #: loads only what it uses (the cycle test still sees these imports)
-LAZY_IMPORTS_ALLOWED = {"stagedrone_jax.cli", "stagedrone_jax.app.reproduce"}
+# the config loader reads a rotor.geometry_file at load (radius, blade count) but must not import
+# NumPy or JAX for every config (tests/test_memory_estimate.py): its readers load only then
+LAZY_IMPORTS_ALLOWED = {
+    "stagedrone_jax.cli",
+    "stagedrone_jax.app.reproduce",
+    "stagedrone_jax.io.config.loader",
+}
 
 
 def _module_name(path: pathlib.Path) -> str:
