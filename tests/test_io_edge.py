@@ -608,13 +608,18 @@ def _interrupt_at_random_moments_and_resume(tmp_path, driver, argv, command, rep
         assert proc.stderr.readline().strip() == "ready"
         return proc
 
-    ref = tmp_path / "ref"
-    t0 = time.monotonic()
-    proc = start(ref)
-    _, err = proc.communicate(timeout=600)
-    wall_s = time.monotonic() - t0
-    assert proc.returncode == 0, err
+    # two uninterrupted runs: the first fills the compilation cache, so the moments are drawn
+    # from the second's (warm) wall time, that of the runs interrupted below; drawn from a cold
+    # run's, most of them fell after a warm run had finished (CI, 2 loaded cores)
+    for name in ("ref_cold", "ref"):
+        ref = tmp_path / name
+        t0 = time.monotonic()
+        proc = start(ref)
+        _, err = proc.communicate(timeout=600)
+        wall_s = time.monotonic() - t0
+        assert proc.returncode == 0, err
     expected = _files(ref)
+    assert _files(tmp_path / "ref_cold") == expected
     rng = random.Random(20261217)  # fixed: a failure can be rerun; the moments still spread
     delays = sorted(rng.uniform(0.05, 0.95) * wall_s for _ in range(3))
     interrupted = 0
