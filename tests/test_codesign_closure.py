@@ -226,3 +226,18 @@ def test_closure_toml_parses_with_its_optimize_section():
     cfg = parse_config(tomllib.loads((CONFIG_DIR / "closure_7kg.toml").read_text()))
     assert cfg.mission.sizing == "closure" and cfg.vehicle.parts == "scaled"
     assert cfg.optimize.min_takeoff_mass_kg is None
+
+
+def test_laws_out_of_range_names_each_flag_that_is_false():
+    """One list of law names serves optimize.json, its warning and the report's Parts table."""
+    import types
+
+    from stagedrone_jax.system.parts import SizedParts
+
+    flags = dict(motor_in_range=True, esc_in_range=False, blades_in_range=True)
+    s = types.SimpleNamespace(**flags, frame_in_range=np.bool_(False))
+    assert SizedParts.laws_out_of_range(s) == ["ESC", "frame"]
+    doc = {"optimized": {"parts": {"laws_out_of_range": ["ESC", "frame"]}}}
+    (line,) = optimize_app.parts_warnings(doc)
+    assert "scaling laws for ESC, frame" in line
+    assert optimize_app.parts_warnings({"optimized": {"parts": {"laws_out_of_range": []}}}) == []

@@ -234,21 +234,7 @@ def _parts_split(cases, cdir) -> list[str]:
             m.options,
         )
         dry = cfg.vehicle.dry_mass_kg
-        ok = (
-            "yes"
-            if bool(s.all_in_range)
-            else "no: "
-            + ", ".join(
-                name
-                for name, flag in (
-                    ("motor", s.motor_in_range),
-                    ("ESC", s.esc_in_range),
-                    ("blades", s.blades_in_range),
-                    ("frame", s.frame_in_range),
-                )
-                if not bool(flag)
-            )
-        )
+        ok = "yes" if bool(s.all_in_range) else "no: " + ", ".join(s.laws_out_of_range())
         if int(s.rotor_status):
             ok += f"; full-thrust solve failed (status {int(s.rotor_status)})"
         lines.append(

@@ -158,16 +158,7 @@ def parts_dict(sized_i) -> dict:
         "full_throttle_rpm": _num(sized_i.rpm_max),
         "arm_length_m": _num(sized_i.arm_length_m),
         "all_laws_in_range": bool(sized_i.all_in_range),
-        "laws_out_of_range": [
-            law
-            for law, ok in (
-                ("motor", sized_i.motor_in_range),
-                ("ESC", sized_i.esc_in_range),
-                ("blade", sized_i.blades_in_range),
-                ("frame", sized_i.frame_in_range),
-            )
-            if not bool(ok)
-        ],
+        "laws_out_of_range": sized_i.laws_out_of_range(),
     }
 
 
@@ -771,8 +762,8 @@ def parts_warnings(doc: dict) -> list[str]:
     if not out:
         return []
     return [
-        f"warning: the optimized design's parts lie outside the catalogue span of the "
-        f"{', '.join(out)} scaling law{'s' if len(out) > 1 else ''} (docs/scaling.md): their "
+        f"warning: the optimized design's parts lie outside the catalogue span of the scaling "
+        f"law{'s' if len(out) > 1 else ''} for {', '.join(out)} (docs/scaling.md): their "
         "masses and constants are extrapolated there"
     ]
 

@@ -107,6 +107,16 @@ class SizedParts(eqx.Module):
         """Propulsion and frame [kg]: the dry mass less payload and whatever is not modelled."""
         return self.propulsion_kg + self.frame_kg
 
+    def laws_out_of_range(self) -> list[str]:
+        """Names of the laws used outside their catalogue span (host-side: concrete flags)."""
+        flags = (
+            ("motor", self.motor_in_range),
+            ("ESC", self.esc_in_range),
+            ("blades", self.blades_in_range),
+            ("frame", self.frame_in_range),
+        )
+        return [name for name, ok in flags if not bool(ok)]
+
     @property
     def all_in_range(self) -> Array:
         """True where every law was used inside the span of its catalogue."""
