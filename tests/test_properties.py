@@ -14,14 +14,16 @@ valid config is covered, absurd vehicles included. For every draw:
   they have next to a benign design (checked for every draw).
 
 Speed: one function of a flat float64 design vector (outputs and the gradient) is vmapped over a
-batch of three designs [BASE, x, BASE] and jitted once at module level; hypothesis then only
-calls it. Small sizes (10 stations, 6 stages), derandomized, modest example counts.
+batch of three designs [BASE, x, BASE] and compiled once (a program kept on disk); hypothesis
+then only calls it. Small sizes (10 stations, 6 stages), derandomized, modest example counts.
 (Plain/jit/vmap agreement of the same functions is tested in tests/test_staging.py.)
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +37,7 @@ from stagedrone_jax.components.atmosphere import Atmosphere
 from stagedrone_jax.components.motor import EfficiencyTable
 from stagedrone_jax.components.pack import _PAPER_FITS, PackMassModel
 from stagedrone_jax.components.rotor import parametric_rotor
+from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.config import FIELDS
 from stagedrone_jax.io.polar_files import load_polar
 from stagedrone_jax.numerics.units import G0
@@ -81,7 +84,7 @@ _FIELD = {f.dotted: f for f in FIELDS}
 PAPER_CELLS = (3, 4, 6)  # battery.model = 'paper' allows these only (config cross-check)
 _FITS = jnp.asarray([_PAPER_FITS[c][:3] for c in PAPER_CELLS])
 
-POLAR = load_polar("naca0012")  # the config default (Re-dependent NeuralFoil table)
+POLAR = load_polar("naca0012")  # the paper's section (Re-dependent NeuralFoil table)
 
 
 def _strategy(dotted: str):
@@ -126,7 +129,7 @@ def _pack(cells, cell_voltage_V):
     )
 
 
-def _models(x):
+def _models(x, polar):
     p = {k.split(".")[1]: x[i] for i, k in enumerate(KEYS)}
     rotor = parametric_rotor(
         p["radius_m"],
@@ -141,7 +144,7 @@ def _models(x):
     mass = p["takeoff_mass_kg"]
     return Models(
         rotor=rotor,
-        polar=POLAR.with_cd_offset(p["cd_offset"]),
+        polar=polar.with_cd_offset(p["cd_offset"]),
         atmosphere=Atmosphere(p["density_kg_m3"], p["viscosity_Pa_s"], p["speed_of_sound_m_s"]),
         options=BemtOptions(),
         vehicle=Vehicle(mass, p["battery_fraction"] * mass, p["n_rotors"]),
@@ -150,21 +153,24 @@ def _models(x):
     ), p["target_endurance_min"] / 60.0
 
 
-def _outputs(x):
-    """Every checked quantity for one design vector (forward only)."""
-    models, e_h = _models(x)
+def _outputs(x, polar):
+    """Every checked quantity for one design vector (forward only). ``check=False`` throughout:
+    the draws lie inside the schema, and without the traced input checks (host callbacks) the
+    persistent compilation cache can keep the program, as for the package's own pipelines
+    (numerics/checks.py)."""
+    models, e_h = _models(x, polar)
     veh = models.vehicle
     prop = make_propulsion(models)
-    sweep = sweep_target(e_h, veh, prop, N_STAGES)
-    longer = sweep_target(1.1 * e_h, veh, prop, N_STAGES)
+    sweep = sweep_target(e_h, veh, prop, N_STAGES, check=False)
+    longer = sweep_target(1.1 * e_h, veh, prop, N_STAGES, check=False)
     dur, active = uniform_durations(e_h, N_DETAIL, N_STAGES)
-    detail, total, status = run_stages(dur, active, veh, prop)
+    detail, total, status = run_stages(dur, active, veh, prop, check=False)
     e1, s1 = single_battery_endurance_h(veh, prop)
     e_max, s_max = max_endurance_mode(3, veh, prop, N_STAGES, n_iter=30)
     # hover BEMT at the take-off RPM the power curve gives
     t_hover = veh.takeoff_mass_kg * G0 / veh.n_rotors
     _, rpm_hover, _ = prop.curve(t_hover)
-    perf = hover(models.rotor, models.polar, rpm_hover, models.atmosphere)
+    perf = hover(models.rotor, models.polar, rpm_hover, models.atmosphere, check=False)
     lo, hi = prop.curve.log_thrust_lo, prop.curve.log_thrust_hi
     grid_t = jnp.exp(jnp.linspace(lo, hi, N_GRID))
     grid_p, grid_rpm, _ = prop.curve(grid_t)
@@ -200,22 +206,29 @@ def _outputs(x):
     )
 
 
-def _total_mass(x):
+def _total_mass(x, polar):
     """Total pack mass [kg] at N_DETAIL stages: the quantity whose gradient is checked."""
-    models, e_h = _models(x)
+    models, e_h = _models(x, polar)
     dur, active = uniform_durations(e_h, N_DETAIL, N_STAGES)
-    return run_stages(dur, active, models.vehicle, make_propulsion(models))[1]
+    return run_stages(dur, active, models.vehicle, make_propulsion(models), check=False)[1]
 
 
-def _with_grad(x):
-    out = _outputs(x)
-    out["grad"] = jax.grad(_total_mass)(x)
+def _with_grad(x, polar):
+    out = _outputs(x, polar)
+    out["grad"] = jax.grad(_total_mass)(x, polar)
     return out
 
 
-# The one compiled function: a batch of three designs [BASE, x, BASE] (vmapped), so every
-# example also checks that the middle design does not poison its neighbours.
-EVAL_BATCH = jax.jit(jax.vmap(_with_grad))
+def _batch_program(polar, xs):
+    """The one compiled function: a batch of three designs [BASE, x, BASE] (vmapped), so every
+    example also checks that the middle design does not poison its neighbours."""
+    return jax.vmap(_with_grad, in_axes=(0, None))(xs, polar)
+
+
+# Traced once per version of this file and of the package (whose sources the key holds; the
+# polar is a constant keyed by its bytes), then kept on disk as the command line keeps its
+# programs (io/program_cache): tracing it takes about 10 s, loading it well under one.
+_PROGRAM = "test_properties-" + hashlib.sha256(pathlib.Path(__file__).read_bytes()).hexdigest()[:16]
 
 PROPS = settings(
     max_examples=30,
@@ -231,7 +244,8 @@ def _np(tree):
 
 
 def _batch(x):
-    return _np(EVAL_BATCH(jnp.asarray(np.stack([BASE, x, BASE]))))
+    xs = jnp.asarray(np.stack([BASE, x, BASE]))
+    return _np(program_cache.call(_PROGRAM, _batch_program, (xs,), {}, consts=(POLAR,)))
 
 
 _REFERENCE = None

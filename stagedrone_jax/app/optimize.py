@@ -37,6 +37,7 @@ from stagedrone_jax.analyses.codesign import (
     sized_vehicle,
 )
 from stagedrone_jax.app.plots import new_figure
+from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.config import config_to_toml
 from stagedrone_jax.io.config.toml_out import config_sha256
 from stagedrone_jax.io.problem_builders import problem_from_config
@@ -426,7 +427,12 @@ def run_optimize(cfg, out_dir, *, resume: bool = False, progress: bool = True) -
                 f"grid search: {o.grid_points}^{len(problem.design_names)} designs x stage "
                 "counts x allocations ..."
             )
-        grid = grid_search(problem, o.grid_points, alloc_resolution=o.grid_alloc_resolution)
+        grid = grid_search(
+            problem,
+            o.grid_points,
+            alloc_resolution=o.grid_alloc_resolution,
+            runner=program_cache.call,
+        )
         data.update(
             grid_objective=np.asarray(grid["objective"]),
             grid_design=np.asarray(
@@ -484,6 +490,7 @@ def run_optimize(cfg, out_dir, *, resume: bool = False, progress: bool = True) -
                 state=state,
                 history=history,
                 callback=callback,
+                runner=program_cache.call,
             )
             data.update(
                 {

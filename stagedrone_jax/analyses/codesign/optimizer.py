@@ -4,7 +4,6 @@ starting point at once, and the grid-search proof (see :mod:`stagedrone_jax.anal
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 import math
 
@@ -204,8 +203,7 @@ def initial_logits(problem: CodesignProblem) -> Array:
     return jnp.zeros((problem.max_stages, problem.max_stages))
 
 
-@functools.partial(jax.jit, static_argnames=("settings", "fixed_design", "n_steps"))
-def _run_chunk(problem, state: OptState, n_lane, *, settings, fixed_design, n_steps):
+def _run_chunk_plain(problem, state: OptState, n_lane, *, settings, fixed_design, n_steps):
     opt = _optimizer(settings)
     total = settings.n_steps
     every = max(int(settings.multiplier_every), 1)
@@ -260,6 +258,23 @@ def _run_chunk(problem, state: OptState, n_lane, *, settings, fixed_design, n_st
     return jax.lax.scan(step, state, None, length=n_steps)
 
 
+_run_chunk = jax.jit(_run_chunk_plain, static_argnames=("settings", "fixed_design", "n_steps"))
+
+
+def _run_chunk_leaves(problem, state: OptState, n_lane, **static):
+    """:func:`_run_chunk_plain` with the new state as the tuple of its leaves (a runner's
+    programs return nested tuples and dicts of arrays; the state keeps its structure)."""
+    new, hist = _run_chunk_plain(problem, state, n_lane, **static)
+    return tuple(jax.tree_util.tree_leaves(new)), hist
+
+
+def _call_chunk(runner, problem, state: OptState, n_lane, static: dict):
+    if runner is None:
+        return _run_chunk(problem, state, n_lane, **static)
+    leaves, hist = runner("codesign_chunk", _run_chunk_leaves, (problem, state, n_lane), static)
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(state), leaves), hist
+
+
 class CodesignResult(eqx.Module):
     """Best feasible design per lane and per stage count, and the search history."""
 
@@ -283,6 +298,7 @@ def optimize(
     state: OptState | None = None,
     history=None,
     callback=None,
+    runner=None,
 ) -> CodesignResult:
     """Co-design every stage count I = 1..I_max at once (vmapped lanes: I x starts).
 
@@ -299,6 +315,9 @@ def optimize(
     ``fixed_design`` optimises the allocation only (the baseline propeller). ``state`` and
     ``history`` (a pair of lists of (chunk, L) arrays) resume an interrupted run; ``callback(state,
     history)`` is called after every chunk (progress bars, checkpoints) and may raise to stop.
+    ``runner``: how each chunk's compiled program is called, ``runner(name, fn, args, static)``
+    returning ``fn(*args, **static)`` (e.g. :func:`stagedrone_jax.io.program_cache.call`, which
+    keeps the traced program on disk); default: a direct call.
     """
     if state is None:
         state, n_lane = initial_state(problem, settings, fixed_design)
@@ -307,14 +326,8 @@ def optimize(
     hist_obj, hist_viol = ([], []) if history is None else history
     while int(state.step) < settings.n_steps:
         k = min(settings.chunk, settings.n_steps - int(state.step))
-        state, (ho, hv) = _run_chunk(
-            problem,
-            state,
-            n_lane,
-            settings=settings,
-            fixed_design=fixed_design,
-            n_steps=settings.chunk,
-        )
+        static = dict(settings=settings, fixed_design=fixed_design, n_steps=settings.chunk)
+        state, (ho, hv) = _call_chunk(runner, problem, state, n_lane, static)
         hist_obj.append(np.asarray(ho)[:k])
         hist_viol.append(np.asarray(hv)[:k])
         if callback is not None:
@@ -392,8 +405,7 @@ def allocation_table(max_stages: int, resolution: int = 8, free_up_to: int = 3):
     return np.vstack(fr), np.concatenate(ns)
 
 
-@functools.partial(jax.jit, static_argnames=("batch",))
-def _grid_eval(problem, designs, fractions, n_stages, *, batch):
+def _grid_eval_plain(problem, designs, fractions, n_stages, *, batch):
     def one_design(vec):
         design = design_of(vec)
         vehicle, prop, sized = design_propulsion(problem, vec)
@@ -408,6 +420,13 @@ def _grid_eval(problem, designs, fractions, n_stages, *, batch):
     return jax.lax.map(one_design, designs, batch_size=batch)
 
 
+_grid_eval = jax.jit(_grid_eval_plain, static_argnames=("batch",))
+
+
+def _grid_eval_dict(problem, designs, fractions, n_stages, *, batch):
+    return {"objective": _grid_eval_plain(problem, designs, fractions, n_stages, batch=batch)}
+
+
 def grid_search(
     problem: CodesignProblem,
     points_per_variable: int = 5,
@@ -415,12 +434,14 @@ def grid_search(
     alloc_resolution: int = 8,
     free_alloc_up_to: int = 3,
     batch: int = 64,
+    runner=None,
 ):
     """Dense vmapped grid over the design box x stage counts x allocations (same model, same
     constraints, same feasibility test as :func:`optimize`).
 
     Returns a dict: best normalised objective, its design vector, stage count and fractions, the
     number of model evaluations (design x allocation points) and of BEMT power-curve builds.
+    ``runner``: as for :func:`optimize`.
     """
     levels = [
         np.linspace(float(lo), float(hi), points_per_variable)
@@ -428,15 +449,12 @@ def grid_search(
     ]
     designs = np.array(list(itertools.product(*levels)))
     fractions, n_stages = allocation_table(problem.max_stages, alloc_resolution, free_alloc_up_to)
-    obj = np.asarray(
-        _grid_eval(
-            problem,
-            jnp.asarray(designs),
-            jnp.asarray(fractions),
-            jnp.asarray(n_stages),
-            batch=batch,
-        )
-    )
+    args = (problem, jnp.asarray(designs), jnp.asarray(fractions), jnp.asarray(n_stages))
+    if runner is None:
+        obj = np.asarray(_grid_eval(*args, batch=batch))
+    else:
+        out = runner("codesign_grid", _grid_eval_dict, args, {"batch": batch})
+        obj = np.asarray(out["objective"])
     i, k = np.unravel_index(np.argmin(obj), obj.shape)
     found = bool(np.isfinite(obj[i, k]))
     return dict(
