@@ -62,7 +62,7 @@ n_starts = 1
 n_steps = 20
 checkpoint_every = 20
 grid_points = 2
-grid_alloc_resolution = 3  # 2 crashes: simplex_grid(3, 2) is empty
+grid_alloc_resolution = 3  # at least the stages the grid splits freely (3): 2 is refused
 compare_allocation = false
 """
 

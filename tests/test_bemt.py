@@ -47,12 +47,15 @@ def _rotor(x, n_blades=2.0, root_cutout=0.15, n_stations=24):
     )
 
 
+# check=False: the inputs here are valid by construction, and without the traced input checks
+# (host callbacks, numerics/checks.py) JAX's persistent cache keeps these programs between runs;
+# the checks themselves are tested in tests/test_validity.py
 def _hover_design(x, rpm, polar, opts):
-    return hover(_rotor(x), polar, rpm, None, opts)
+    return hover(_rotor(x), polar, rpm, None, opts, check=False)
 
 
 def _thrust_design(x, thrust, polar, opts):
-    return hover_at_thrust(_rotor(x), polar, thrust, None, opts)
+    return hover_at_thrust(_rotor(x), polar, thrust, None, opts, check=False)
 
 
 def _with_power(fun):

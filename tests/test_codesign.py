@@ -286,6 +286,34 @@ def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, mo
         assert line in err and f"optimized {name} = " in line and f"its {which} bound" in line
 
 
+@pytest.mark.slow  # two optimize runs in fresh processes with an empty cache: about 70 s
+def test_a_second_optimize_run_compiles_nothing(tmp_path):
+    """The run that traces and stores optimize's programs (io/program_cache) compiles the very
+    modules a later run loads, so the second run adds nothing to the compilation cache. Before,
+    it compiled them once more (28 s against 8 s on the small case here)."""
+    import os
+    import subprocess
+    import sys
+
+    cfg_path = tmp_path / "small.toml"
+    cfg_path.write_text(config_to_toml(CFG))
+    cache = tmp_path / "cache"
+    env = {**os.environ, "STAGEDRONE_CACHE_DIR": str(cache), "MPLBACKEND": "Agg"}
+
+    def run(k):
+        argv = ["optimize", str(cfg_path), "--out", str(tmp_path / f"out{k}"), "--no-progress"]
+        cmd = [sys.executable, "-m", "stagedrone_jax", *argv]
+        subprocess.run(cmd, env=env, check=True, capture_output=True)
+        return sorted(p.name for p in cache.iterdir() if p.is_file())
+
+    first = run(1)
+    assert len(list((cache / "programs").glob("codesign_chunk-*.prog"))) >= 2
+    assert run(2) == first
+    assert (tmp_path / "out2" / "optimize.json").read_bytes() == (
+        tmp_path / "out1" / "optimize.json"
+    ).read_bytes()
+
+
 @pytest.mark.slow
 def test_paper_7kg_codesign_confirmed_by_sweep(tmp_path):
     """Full size: the 7 kg case optimised from the paper's propeller, confirmed by the sweep."""
