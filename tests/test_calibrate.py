@@ -13,7 +13,6 @@ import pytest
 from stagedrone_jax.analyses import calibration as C
 from stagedrone_jax.components.motor import EfficiencyTable, electrical_power_W
 from stagedrone_jax.components.rotor import parametric_rotor
-from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.config import load_config
 from stagedrone_jax.io.motor_tables import mn7005_power_table
 from stagedrone_jax.io.problem_builders import calibration_model_from_config
@@ -100,16 +99,7 @@ def test_jacobian_matches_central_differences(synthetic_fit):
 
 def test_uncertainty_shrinks_with_noise_and_covers_truth():
     power = C.synthetic_power(MODEL, NAMES, TRUE, THRUST_N, noise_pct=1.0, seed=3)
-    # through the stored program, as the report calls it: tracing this solve takes about 30 s,
-    # loading it a second (the same answer as a direct call: the slow test below)
-    f = C.fit(
-        MODEL,
-        THRUST_N,
-        power,
-        NAMES,
-        start={"pitch_075_deg": 11.0, "efficiency": 0.85},
-        runner=program_cache.call,
-    )
+    f = C.fit(MODEL, THRUST_N, power, NAMES, start={"pitch_075_deg": 11.0, "efficiency": 0.85})
     assert f.converged
     for n, t in zip(NAMES, TRUE, strict=True):
         assert f.std[n] > 0
@@ -117,30 +107,6 @@ def test_uncertainty_shrinks_with_noise_and_covers_truth():
     # relative noise of 1 %: the residual scale recovers it roughly
     assert 0.3e-2 < f.s_log < 2.5e-2
     assert abs(f.correlation[0, 1]) <= 1.0
-
-
-# shares the synthetic fit (slow step: issue 16)
-@pytest.mark.slow
-def test_stored_program_fit_equals_the_direct_fit(synthetic_fit):
-    """The fit through the traced program kept on disk (io/program_cache, as the calibration
-    report runs it) is bit for bit the direct jit's."""
-    power, direct = synthetic_fit
-    start = {"pitch_075_deg": 11.98, "efficiency": 0.95}
-    for _ in range(2):  # traced and stored, then read back from the file
-        program_cache._LOADED.clear()
-        stored = C.fit(
-            MODEL,
-            THRUST_N,
-            power,
-            NAMES,
-            start=start,
-            rtol=1e-12,
-            atol=1e-12,
-            runner=program_cache.call,
-        )
-        assert stored.values == direct.values and stored.n_steps == direct.n_steps
-        for name in ("jacobian", "predicted_W", "residual_W", "rpm", "status"):
-            np.testing.assert_array_equal(getattr(stored, name), getattr(direct, name), name)
 
 
 def test_bad_arguments_raise_clear_errors():

@@ -148,32 +148,6 @@ def test_lapack_flag_marks_programs_that_call_lapack(folder):
     assert flag("model-") is False
 
 
-def _least_squares_qr(a, b):
-    """x minimising |a x - b| by lineax's QR solve, as the calibration's Levenberg-Marquardt
-    does: Householder QR, then ``ormqr`` applies Q^T (throw=False: no run-time check, so no
-    host callback)."""
-    import lineax as lx  # optimistix's linear solvers
-
-    return {"x": lx.linear_solve(lx.MatrixLinearOperator(a), b, lx.QR(), throw=False).value}
-
-
-def test_a_program_with_jaxs_own_unlisted_lapack_kernel_is_stored(folder, capsys):
-    """``ormqr`` is a kernel JAX emits but ``jax.export`` does not list as stable across
-    releases; a stored program is only loaded by the release that wrote it (the key), so it is
-    stored and loaded, with the plain jit's answer, instead of falling back with a notice."""
-    a = jnp.array([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0], [1.0, 3.0]])
-    b = jnp.array([1.0, 3.0, 5.0, 7.0])  # exactly 1 + 2 t
-    plain = jax.jit(_least_squares_qr)(a, b)
-    first = pc.call("lsq", _least_squares_qr, (a, b), {})
-    assert "lapack_dormqr_ffi" in [p.read_bytes() for p in folder.iterdir()][0].decode("latin-1")
-    pc._LOADED.clear()
-    second = pc.call("lsq", _least_squares_qr, (a, b), {})
-    _same(first, plain)
-    _same(second, plain)
-    np.testing.assert_allclose(np.asarray(second["x"]), [1.0, 2.0], rtol=1e-12)
-    assert "notice" not in capsys.readouterr().err
-
-
 _LAPACK_CHILD = """
 import json, sys
 import jax, jax.numpy as jnp, numpy as np

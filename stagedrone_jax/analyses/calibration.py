@@ -51,6 +51,7 @@ Public: :func:`model_from_config`, :func:`predict`, :func:`residuals`, :func:`fi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import equinox as eqx
@@ -355,7 +356,8 @@ class CalibrationFit:
         }
 
 
-def _solve_plain(model, thrust_N, power_W, x0, scales, rtol, atol, *, names, max_steps):
+@functools.partial(jax.jit, static_argnames=("names", "max_steps"))
+def _solve(model, thrust_N, power_W, x0, scales, names, max_steps, rtol, atol):
     """LM on the scaled unknowns x = p / scale; returns the solution and, at it, the residuals,
     their Jacobian dr/dp in physical units (forward mode through the implicit solves), the
     prediction and the solver's step count and result."""
@@ -376,9 +378,6 @@ def _solve_plain(model, thrust_N, power_W, x0, scales, rtol, atol, *, names, max
     return p, r_of_p(p), jac, pred, rpm, status, sol.stats["num_steps"], ok
 
 
-_solve = jax.jit(_solve_plain, static_argnames=("names", "max_steps"))
-
-
 def fit(
     model: CalibrationModel,
     thrust_N,
@@ -390,7 +389,6 @@ def fit(
     max_steps: int = 200,
     rtol: float = 1e-8,
     atol: float = 1e-8,
-    runner=None,
 ) -> CalibrationFit:
     """Fit the inputs ``names`` of ``model`` to measured electrical power per motor.
 
@@ -400,10 +398,6 @@ def fit(
         names: unknowns, keys of :data:`PARAMETERS` valid for ``model.motor``.
         start: optional {name: start value}.
         max_steps, rtol, atol: Levenberg-Marquardt limits (optimistix, on x = p / scale).
-        runner: how the compiled solve is called, ``runner(name, fn, args, static)`` returning
-            ``fn(*args, **static)`` (e.g. :func:`stagedrone_jax.io.program_cache.call`, which
-            keeps the traced program on disk: tracing this solve takes far longer than
-            compiling or running it); default: a direct call.
     Returns:
         :class:`CalibrationFit` with values, standard errors from (J^T J)^-1 s^2, correlation,
         per-point residuals, RMS residual, solver status. Never raises on a failed fit: see
@@ -433,13 +427,9 @@ def fit(
         model = with_values(model, list(start), [start[s] for s in start])
     p0 = values_of(model, names)
     scales = jnp.asarray([PARAMETERS[s].scale for s in names], float)
-    args = (model, T, P, p0 / scales, scales, float(rtol), float(atol))
-    static = dict(names=names, max_steps=int(max_steps))
-    if runner is None:
-        out = _solve(*args, **static)
-    else:
-        out = runner("calibration_fit", _solve_plain, args, static)
-    p, r, J, pred, rpm, status, steps, ok = out
+    p, r, J, pred, rpm, status, steps, ok = _solve(
+        model, T, P, p0 / scales, scales, names, int(max_steps), float(rtol), float(atol)
+    )
     p, r, J = np.asarray(p), np.asarray(r), np.asarray(J)
     pred, Pm = np.asarray(pred), np.asarray(P)
     s2 = float(r @ r) / (n - k)

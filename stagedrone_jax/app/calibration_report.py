@@ -23,7 +23,6 @@ from stagedrone_jax.analyses.calibration import (
 )
 from stagedrone_jax.app.case import MOTOR_EFFICIENCY_PEAK
 from stagedrone_jax.components.motor import PowerTable
-from stagedrone_jax.io import program_cache
 from stagedrone_jax.io.builders import build_models
 from stagedrone_jax.io.config import Config, load_config
 from stagedrone_jax.io.motor_tables import load_power_table, mn7005_power_table
@@ -85,7 +84,7 @@ def calibration_document(
             m = eqx.tree_at(lambda mm: mm.voltage_V, m, jnp.asarray(voltage_V, float))
         if fixed:
             m = with_values(m, list(fixed), [fixed[k] for k in fixed])
-        f = fit(m, T, P, names, label=label, runner=program_cache.call)
+        f = fit(m, T, P, names, label=label)
         results.append((m, f))
         d = f.to_dict()
         d["fixed"] = dict(fixed)
@@ -122,9 +121,7 @@ def calibration_document(
         true = [f0.values[n] for n in names]
         synth = synthetic_power(m, names, true, T)
         start = {n: PARAMETERS[n].default for n in names}
-        fr = fit(
-            m, T, synth, names, start=start, label=f"synthetic: {label}", runner=program_cache.call
-        )
+        fr = fit(m, T, synth, names, start=start, label=f"synthetic: {label}")
         doc["synthetic_recovery"] = {
             "label": label,
             "true": dict(zip(names, true, strict=True)),

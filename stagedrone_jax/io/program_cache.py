@@ -230,24 +230,6 @@ def _constants_digest(consts) -> str:
     return h.hexdigest()
 
 
-#: LAPACK kernels that JAX's own linear algebra calls (``jax.lax.linalg.ormqr``, which
-#: lineax's QR solve uses) but that ``jax.export`` does not list as stable across releases. The
-#: guarantee it checks is for a program loaded by another JAX release; a stored program here is
-#: only ever loaded by the release that wrote it (the key holds the JAX and jaxlib versions).
-_SAME_RELEASE_KERNELS = (
-    "lapack_sormqr_ffi",
-    "lapack_dormqr_ffi",
-    "lapack_cunmqr_ffi",
-    "lapack_zunmqr_ffi",
-)
-
-
-def _disabled_checks():
-    import jax
-
-    return [jax.export.DisabledSafetyCheck.custom_call(t) for t in _SAME_RELEASE_KERNELS]
-
-
 def _jitted(fn, consts, digest, static_names):
     import jax
 
@@ -292,7 +274,7 @@ def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
         return [v for _, v in items]
 
     try:
-        exported = jax.export.export(jax.jit(flat), disabled_checks=_disabled_checks())(*leaves)
+        exported = jax.export.export(jax.jit(flat))(*leaves)
     except Exception as exc:  # noqa: BLE001 - e.g. a primitive export cannot serialize
         _notice(f"{name}: no stored program ({type(exc).__name__}: {exc}); compiled as usual")
         return _jitted(fn, consts, digest, tuple(sorted(static)))(*args, **static)
