@@ -196,14 +196,7 @@ def _run(hit, leaves):
         return _unflatten_out(paths, jitted(*leaves))
 
 
-def _reserialized(exported):
-    import jax
-
-    return jax.export.deserialize(bytearray(exported.serialize()))
-
-
-def _store(path: pathlib.Path, exported, paths, uses_lapack: bool) -> None:
-    body = bytes(exported.serialize())
+def _store(path: pathlib.Path, body: bytes, paths, uses_lapack: bool) -> None:
     meta = {
         "lapack": uses_lapack,
         "out_paths": [list(p) for p in paths],
@@ -281,12 +274,14 @@ def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
     paths = list(paths_box)
     uses_lapack = _uses_lapack(exported)
     try:
-        _store(path, exported, paths, uses_lapack)
+        body = bytes(exported.serialize())
+        _store(path, body, paths, uses_lapack)
+        # called as a later run will call it, deserialized from the stored bytes: the module
+        # it lowers to then is the one a later run compiles, so that run finds its executable
+        # in the compilation cache (calling ``exported`` itself lowers to a module that differs
+        # from it, and the second run of a command compiled everything once more)
+        exported = jax.export.deserialize(bytearray(body))
     except (ImportError, ValueError) as exc:  # no flatbuffers; OutputError (a ValueError)
         _notice(f"a traced program could not be stored ({exc}); the next run traces again")
-    # called as a later run will call it, deserialized from the stored bytes: the module it
-    # lowers to then is the one a later run compiles, so that run finds its executable in the
-    # compilation cache (calling ``exported`` itself lowers to a module that differs from it,
-    # and the second run of a command compiled everything once more)
-    _LOADED[key] = hit = (jax.jit(_reserialized(exported).call), paths, uses_lapack)
+    _LOADED[key] = hit = (jax.jit(exported.call), paths, uses_lapack)
     return _run(hit, leaves)

@@ -324,9 +324,9 @@ def optimize(
     else:
         n_lane = jnp.asarray(_lanes(problem, 1 if fixed_design else settings.n_starts)[0])
     hist_obj, hist_viol = ([], []) if history is None else history
+    static = dict(settings=settings, fixed_design=fixed_design, n_steps=settings.chunk)
     while int(state.step) < settings.n_steps:
         k = min(settings.chunk, settings.n_steps - int(state.step))
-        static = dict(settings=settings, fixed_design=fixed_design, n_steps=settings.chunk)
         state, (ho, hv) = _call_chunk(runner, problem, state, n_lane, static)
         hist_obj.append(np.asarray(ho)[:k])
         hist_viol.append(np.asarray(hv)[:k])
