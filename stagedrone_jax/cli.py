@@ -906,8 +906,13 @@ def _data_file_errors() -> tuple[type[Exception], ...]:
     )
 
 
-def main(argv=None) -> int:
+def main(argv=None, *, exiting: bool = False) -> int:
     """Run one command; returns the exit code (0 done, 2 bad input, 130 interrupted).
+
+    ``exiting``: the process ends right after (:func:`run`), so a Ctrl-C from the end of the
+    command on is ignored; put back to Python's default handler instead, it would raise a
+    KeyboardInterrupt nobody catches and kill the process by SIGINT (exit -2) after a complete
+    run.
 
     Ctrl-C is handled from the first line (io.writer.install_interrupt_handler): whatever it
     lands in (imports, a JAX callback that would swallow it) the run ends with exit code 130 and
@@ -921,7 +926,7 @@ def main(argv=None) -> int:
         code = EXIT_INTERRUPTED
         print("stagedrone: interrupted", file=sys.stderr)
     finally:
-        restore()
+        restore(signal.SIG_IGN if exiting else None)
     if interrupt_requested() and code != EXIT_INTERRUPTED:  # swallowed on its way up
         print("stagedrone: interrupted (outputs already written are complete)", file=sys.stderr)
         code = EXIT_INTERRUPTED
@@ -938,8 +943,7 @@ def run() -> None:
     still run (JAX's, logging's, pending ``weakref.finalize`` clean-ups) and the standard
     streams are flushed; only the freeing of memory the operating system takes back anyway is
     skipped. A Ctrl-C from here on is ignored: the outputs are complete and the code is set."""
-    code = main()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    code = main(exiting=True)
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
         try:

@@ -404,10 +404,26 @@ def test_a_third_ctrl_c_while_stopping_exits_at_once():
 #: that lands in the interpreter's own start-up (site.py), which no program can handle
 READY_DRIVER = (
     "import sys\n"
-    "from stagedrone_jax.cli import main\n"
+    "from stagedrone_jax.cli import run\n"
     "print('ready', file=sys.stderr, flush=True)\n"
-    "sys.exit(main(sys.argv[1:]))\n"
+    "run()\n"  # the real entry point: its end ignores a late Ctrl-C
 )
+
+
+def test_a_command_that_ends_the_process_leaves_ctrl_c_ignored_not_default(tmp_path):
+    """The random-moment test found a complete reproduce ended by signal -2: its SIGINT came
+    after main had put Python's default handler back, whose KeyboardInterrupt nobody caught.
+    The entry point (``exiting=True``) leaves SIGINT ignored instead, set in the one call that
+    removes the command's handler; an in-process caller gets its own handler back."""
+    out = tmp_path / "o"
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        assert main(["init", str(out / "a.toml")], exiting=True) == 0
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert main(["init", str(out / "b.toml")]) == 0
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 @pytest.mark.slow
@@ -573,9 +589,9 @@ REPRODUCE_DRIVER = (
     "import sys\n"
     "from stagedrone_jax.app import reproduce\n"
     "reproduce.CASES[:] = ['paper_7kg', 'jain2020_verification', 'm300_payload']\n"
-    "from stagedrone_jax.cli import main\n"
+    "from stagedrone_jax.cli import run\n"
     "print('ready', file=sys.stderr, flush=True)\n"
-    "sys.exit(main(sys.argv[1:]))\n"
+    "run()\n"  # the real entry point: its end ignores a late Ctrl-C
 )
 
 

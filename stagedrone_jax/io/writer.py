@@ -517,8 +517,10 @@ def install_interrupt_handler() -> Callable[[], None]:
     old_hook = sys.unraisablehook
     sys.unraisablehook = _unraisable(old_hook)
 
-    def restore() -> None:
-        signal.signal(signal.SIGINT, old_handler)
+    def restore(sigint=None) -> None:
+        """``sigint``: the SIGINT disposition to leave (default: the previous handler). Set in
+        one call, so no moment is left in which a Ctrl-C finds Python's default handler."""
+        signal.signal(signal.SIGINT, old_handler if sigint is None else sigint)
         sys.unraisablehook = old_hook
 
     return restore
