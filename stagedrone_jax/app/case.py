@@ -7,6 +7,7 @@ import io
 import math
 import pathlib
 
+import equinox as eqx
 import jax
 import numpy as np
 
@@ -266,15 +267,43 @@ DISK_LOADING_N_M2 = (5.0, 2000.0)
 FRAME_SHARE_LIMIT = 0.5
 
 
+# The report's checks below evaluate a handful of component methods once each. Called
+# eagerly, every array operation inside is dispatched (and looked up in the compilation cache)
+# on its own: some 30 of them, a tenth of a warm sweep's wall time. Each wrapper is one program.
+
+
+@eqx.filter_jit
+def _outside_data(pack, capacity_mAh):
+    return pack.outside_data(capacity_mAh)
+
+
+@eqx.filter_jit
+def _implied_efficiency_exceeds_one(motor, shaft_power_W, thrust_N, rpm, voltage_V):
+    return motor.implied_efficiency_exceeds_one(shaft_power_W, thrust_N, rpm, voltage_V)
+
+
+@eqx.filter_jit
+def _solidity(rotor):
+    return rotor.solidity
+
+
+_arm_length_m = jax.jit(arm_length_m)
+
+
+@jax.jit
+def _frame_mass_kg(thrust_max_N, arm_m, n_arms):
+    return FrameModel().frame_mass_kg(thrust_max_N, arm_m, n_arms)
+
+
 def frame_size_warning(n_rotors: int, radius_m: float, takeoff_mass_kg: float) -> str | None:
     """The rotor-to-frame sanity notice: ``n_rotors`` rotors of ``radius_m`` [m] need arms of
     at least L = R (1 + 0.1) / sin(pi / n) (no overlap, 10 % clearance), and arms in bending at a
     thrust-to-weight of 2 plus the body scaled with them (components/scaling.py ``FrameModel``,
     Budinger et al. 2020 / FAST-UAV) weigh a frame mass; above :data:`FRAME_SHARE_LIMIT` of the
     take-off mass [kg] the message says so (None otherwise)."""
-    arm = float(arm_length_m(radius_m, n_rotors))
+    arm = float(_arm_length_m(radius_m, n_rotors))
     thrust_max = 2.0 * takeoff_mass_kg * G0 / n_rotors
-    frame_kg = float(FrameModel().frame_mass_kg(thrust_max, arm, n_rotors))
+    frame_kg = float(_frame_mass_kg(thrust_max, arm, n_rotors))
     if frame_kg <= FRAME_SHARE_LIMIT * takeoff_mass_kg:
         return None
     return (
@@ -500,7 +529,7 @@ def _rotor_spacing_row(cfg, models, sized) -> dict:
         "(components/scaling.py arm_length_m)"
     )
     if sized is None:
-        arm = float(arm_length_m(radius, n_rot, clearance))
+        arm = float(_arm_length_m(radius, n_rot, clearance))
         return _limit(
             "rotor_spacing_m",
             None,
@@ -547,7 +576,7 @@ def _constraints(cfg, models, r, bi: int, sized=None) -> list[dict]:
     cap = np.asarray(d.capacity_mAh[0][:n], float)
     rot = models.rotor
     radius = float(rot.radius_m)
-    sigma = float(rot.solidity)
+    sigma = float(_solidity(rot))
     atm = models.atmosphere
     rho, a_sound = float(atm.density_kg_m3), float(atm.speed_of_sound_m_s)
     omega = rpm * math.pi / 30.0
@@ -816,7 +845,7 @@ def _design_warnings(cfg, models, r, bi: int, n_best: int) -> list[str]:
         )
     d = r["details"]
     cap = np.asarray(d.capacity_mAh[0][:n_best])
-    outside = np.asarray(models.pack.outside_data(cap))
+    outside = np.asarray(_outside_data(models.pack, cap))
     if outside.any():
         lo, hi = (float(v) for v in np.asarray(models.pack.capacity_range_mAh))
         out.append(
@@ -833,20 +862,24 @@ def _design_warnings(cfg, models, r, bi: int, n_best: int) -> list[str]:
         )
     motor = models.motor
     eta = getattr(motor, "efficiency", None)
-    if motor.has_efficiency and eta is not None and float(np.max(eta)) > MOTOR_EFFICIENCY_PEAK:
+    # a table's efficiencies (a circuit motor's `efficiency` is a method); numpy, not a JAX op
+    tabled = motor.has_efficiency and eta is not None
+    eta_max = float(np.max(np.asarray(eta))) if tabled else None
+    if eta_max is not None and eta_max > MOTOR_EFFICIENCY_PEAK:
         out.append(
-            f"motor efficiency {float(np.max(eta)):.3g} is above {MOTOR_EFFICIENCY_PEAK:g}, the "
+            f"motor efficiency {eta_max:.3g} is above {MOTOR_EFFICIENCY_PEAK:g}, the "
             "highest peak efficiency of 21 KDE drone motors by their own circuit constants "
             "(stagedrone_jax/data/catalogues/kde_cwru): a calibration that needs it is making up "
             "for another model's error (the pack energy, the rotor)"
         )
     volts = float(models.pack.nominal_voltage_V)
     over = np.asarray(
-        motor.implied_efficiency_exceeds_one(
+        _implied_efficiency_exceeds_one(
+            motor,
             np.asarray(d.shaft_power_W[0][:n_best]),
             np.asarray(d.thrust_N[0][:n_best]),
             np.asarray(d.rpm[0][:n_best]),
-            volts,
+            np.asarray(volts),  # an array: traced, not a static of the program
         )
     )
     if over.any():

@@ -121,11 +121,40 @@ class FigureWorker:
         return names
 
 
+def _warm_up() -> None:
+    """Draw and save a made-up sweep's figures, thrown away, while the command computes.
+
+    Half of drawing the real ones is first-use work that does not depend on the numbers:
+    matplotlib's imports, the mathtext parser built for the log axis' tick labels (0.17 s),
+    font and glyph loading, the text-size caches. Done here, ahead of the request, it leaves
+    only the drawing itself for the command to wait on. Caches do not change what is drawn:
+    the figures are byte-identical to those drawn in a fresh process (tested)."""
+    import tempfile
+
+    counts = list(range(1, 501))
+    rows = [
+        {"start_min": 10.0 * k, "duration_min": 10.0, "power_W": 600.0 - 20.0 * k} for k in range(3)
+    ]
+    doc = {
+        "case": "warm-up",
+        "mode": "target",
+        "best": {"stages": 3},
+        "stage_counts": counts,
+        "feasible": [2 <= c <= 20 for c in counts],
+        "total_battery_mass_kg": [None if c == 1 else 5.0 + 0.02 * c for c in counts],
+        "inputs": {"battery_budget_kg": 5.25},
+        "power_vs_time": {"1": rows[:1], "2": rows[:2]},
+        "best_stages_detail": rows,
+    }
+    with tempfile.TemporaryDirectory(prefix="stagedrone-figure-warm-up-") as tmp:
+        plots.plot_case(doc, pathlib.Path(tmp))
+
+
 def _serve() -> int:
     """The worker: import matplotlib now, then draw what the first line of standard input asks
     for (nothing on an empty input)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    plots.new_figure()  # the imports and the first figure's set-up, ahead of the request
+    _warm_up()
     head = sys.stdin.readline()
     if not head.strip():
         return 0
@@ -140,4 +169,10 @@ def _serve() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_serve())
+    code = _serve()
+    # the figures are written and closed and the answer is printed: Python's own shutdown
+    # (freeing matplotlib's objects one by one, a tenth of a second or more) is what the
+    # command would wait for next, since it reads the answer up to the end of the pipe
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -35,13 +35,18 @@ def _err(cfg: Config, key: str, message: str) -> ConfigError:
     return ConfigError(str(cfg.source_path or "<config>"), key, message)
 
 
+#: one compiled program for the blade's arrays: eagerly, its 20 or so array operations were
+#: each dispatched (and looked up in the compilation cache) on their own
+_parametric_rotor = jax.jit(parametric_rotor, static_argnames="n_stations")
+
+
 def build_rotor(cfg: Config) -> Rotor:
     r = cfg.rotor
     if r.geometry_file:
         return rotor_from_geometry_file(
             r.geometry_file, radius_m=r.radius_m, n_blades=r.n_blades, n_stations=r.n_stations
         )
-    return parametric_rotor(
+    return _parametric_rotor(
         r.radius_m,
         r.solidity,
         r.twist_deg,
