@@ -1,11 +1,12 @@
 """Interpolation kernels shared by the component models (plain functions: callers jit).
 
 Monotone cubics are interpax's ``"monotonic"`` method (C1, no new extrema between knots).
+interpax is imported where a cubic is built: the two-knot tables of most configs never need it,
+and its import is a tenth of a second of every command.
 """
 
 from __future__ import annotations
 
-import interpax
 import jax.numpy as jnp
 from jax import Array
 
@@ -14,6 +15,8 @@ from stagedrone_jax.numerics.units import as_float as _f
 
 def monotone_cubic(xq, x, f) -> Array:
     """interpax monotone cubic (C1, no new extrema) on any query shape; xq inside [x0, xn]."""
+    import interpax
+
     xq = _f(xq)
     return interpax.interp1d(xq.ravel(), x, f, method="monotonic").reshape(xq.shape)
 
@@ -38,6 +41,8 @@ def clamped_interp(x, f, xq) -> Array:
 
 def loglog_power(thrust_knots_N, power_knots_W, thrust_N) -> Array:
     """Monotone cubic in log-log, power-law (end-slope) continuation outside, 0 at T <= 0."""
+    import interpax
+
     T = _f(thrust_N)
     lx, ly = jnp.log(thrust_knots_N), jnp.log(power_knots_W)
     pos = T > 0
