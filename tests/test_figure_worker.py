@@ -147,3 +147,127 @@ def test_worker_does_not_import_jax():
     env = {**os.environ, "PYTHONPATH": str(pathlib.Path(figure_worker.__file__).parents[2])}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.stdout.split() == ["False", "False"], out.stderr
+
+
+#: run in a fresh process (no JAX, so no threads to fork): figures drawn by forked copies
+_AT_ONCE_DRIVER = r"""
+import json, os, pathlib, sys
+from stagedrone_jax.app import figure_worker
+
+out = pathlib.Path(sys.argv[1])
+parent = os.getpid()
+
+
+def drawer(name, fail_in_copy=False, fail_here=False):
+    def draw(doc, out_dir):
+        if fail_in_copy and os.getpid() != parent:
+            raise RuntimeError("copy fails")
+        if fail_here and os.getpid() == parent:
+            raise KeyError(name)
+        path = out_dir / name
+        path.write_text(f"{name} by {'worker' if os.getpid() == parent else 'copy'}")
+        return path
+    return draw
+
+
+case = sys.argv[2]
+if case == "order":
+    draws = [drawer("a"), drawer("b"), drawer("c")]
+elif case == "copy_fails":
+    draws = [drawer("a"), drawer("b", fail_in_copy=True), drawer("c")]
+else:
+    draws = [drawer("a", fail_here=True), drawer("b"), drawer("c")]
+try:
+    written = figure_worker._draw_at_once(draws, {}, out)
+except KeyError as exc:
+    written = [f"raised KeyError {exc}"]
+try:
+    os.waitpid(-1, os.WNOHANG)
+    left = "copies left"
+except ChildProcessError:
+    left = "no copies left"
+print(json.dumps({"written": [str(p) for p in written], "left": left}))
+"""
+
+
+def _at_once(tmp_path, case):
+    import json
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(pathlib.Path(figure_worker.__file__).parents[2])}
+    out = subprocess.run(
+        [sys.executable, "-c", _AT_ONCE_DRIVER, str(tmp_path), case],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="drawn one after another without fork")
+def test_figures_drawn_at_once_come_back_in_order(tmp_path):
+    """All but the first figure are drawn by forked copies; the paths come back in the order
+    drawn one after another would give, and every copy is waited for."""
+    got = _at_once(tmp_path, "order")
+    assert got["written"] == [str(tmp_path / n) for n in "abc"]
+    assert got["left"] == "no copies left"
+    assert [(tmp_path / n).read_text() for n in "abc"] == [
+        "a by worker",
+        "b by copy",
+        "c by copy",
+    ]
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="drawn one after another without fork")
+def test_a_figure_whose_copy_fails_is_drawn_by_the_worker(tmp_path):
+    got = _at_once(tmp_path, "copy_fails")
+    assert got["written"] == [str(tmp_path / n) for n in "abc"]
+    assert (tmp_path / "b").read_text() == "b by worker"
+    assert (tmp_path / "c").read_text() == "c by copy"
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="drawn one after another without fork")
+def test_an_error_drawing_here_is_raised_after_the_copies_end(tmp_path):
+    """The worker's own figure fails: its error is raised (the command then draws in-process
+    and raises it there), and no forked copy outlives the call."""
+    got = _at_once(tmp_path, "first_fails")
+    assert got["written"] == ["raised KeyError 'a'"]
+    assert got["left"] == "no copies left"
+    assert (tmp_path / "b").read_text() == "b by copy"  # the copies finished first
+
+
+@pytest.mark.skipif(os.name != "posix", reason="process groups")
+def test_stopping_a_worker_stops_what_it_forked(tmp_path):
+    """A worker stopped mid-draw (a Ctrl-C in the command, a timeout) takes its forked copies
+    with it: nothing writes a figure after the command has gone on."""
+    import subprocess
+
+    marker = tmp_path / "child.pid"
+    code = (
+        "import os, time, pathlib\n"
+        "pid = os.fork()\n"
+        "if pid == 0:\n"
+        "    time.sleep(60); os._exit(0)\n"
+        f"pathlib.Path({str(marker)!r}).write_text(str(pid))\n"
+        "time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    deadline = time.monotonic() + 30.0
+    while not marker.is_file() or not marker.read_text():
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.01)
+    child = int(marker.read_text())
+    figure_worker._kill(proc)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 10.0
+    while pathlib.Path(f"/proc/{child}").exists() and _state(child) != "Z":
+        assert time.monotonic() < deadline, "the forked copy outlived the worker"
+        time.sleep(0.01)
+
+
+def _state(pid: int) -> str:
+    try:
+        return pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return "gone"

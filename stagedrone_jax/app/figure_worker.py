@@ -87,7 +87,7 @@ class FigureWorker:
         if proc is None:
             return
         if proc.poll() is None:
-            proc.kill()
+            _kill(proc)
         try:
             proc.communicate(timeout=10.0)
         except (OSError, ValueError, subprocess.TimeoutExpired):
@@ -109,7 +109,7 @@ class FigureWorker:
         try:
             stdout, _ = proc.communicate(json.dumps(request) + "\n" + payload, timeout=_TIMEOUT_S)
         except (OSError, ValueError, subprocess.TimeoutExpired):
-            proc.kill()
+            _kill(proc)
             proc.communicate()
             return None
         if proc.returncode != 0:
@@ -121,6 +121,18 @@ class FigureWorker:
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             return None
         return names
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    """Kill a running worker and the copies it forked to draw (its process group: it leads its
+    own session on POSIX), so that no figure is written after the command has gone on."""
+    if os.name == "posix":
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+            return
+        except OSError:
+            pass
+    proc.kill()
 
 
 def _warm_up() -> None:
@@ -152,6 +164,51 @@ def _warm_up() -> None:
         plots.plot_case(doc, pathlib.Path(tmp))
 
 
+def _draw_at_once(draws: list, doc: dict, out_dir: pathlib.Path) -> list[pathlib.Path]:
+    """``[draw(doc, out_dir) for draw in draws]``, all but the first drawn by forked copies of
+    this process at the same time (the command waits idle meanwhile, so both cores are free).
+
+    A copy shares the warm-up's caches and draws what this process would, byte for byte, and
+    answers with the path it wrote through a pipe. One that fails is drawn again here, so an
+    error is raised here, with its traceback. Without ``os.fork`` (Windows) they are drawn one
+    after another."""
+    if not hasattr(os, "fork") or len(draws) < 2:
+        return [draw(doc, out_dir) for draw in draws]
+    forked = []
+    for draw in draws[1:]:
+        read_end, write_end = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the copy: draw one figure, answer, leave without Python's shutdown
+            code = 1
+            try:
+                os.close(read_end)
+                path = draw(doc, out_dir)
+                with os.fdopen(write_end, "wb") as answer:
+                    answer.write(os.fsencode(path))
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(write_end)
+        forked.append((pid, read_end))
+    try:
+        first = draws[0](doc, out_dir)
+    finally:  # the copies are waited for even when this one failed: none outlives the worker
+        answers = [_answer(pid, read_end) for pid, read_end in forked]
+    return [first] + [
+        path if path is not None else draw(doc, out_dir)
+        for draw, path in zip(draws[1:], answers, strict=True)
+    ]
+
+
+def _answer(pid: int, read_end: int) -> pathlib.Path | None:
+    """The path a forked copy wrote, or None if it failed."""
+    with os.fdopen(read_end, "rb") as answer:
+        text = answer.read()
+    _, status = os.waitpid(pid, 0)
+    ok = os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0 and text
+    return pathlib.Path(os.fsdecode(text)) if ok else None
+
+
 def _serve() -> int:
     """The worker: import matplotlib now, then draw what the first line of standard input asks
     for (nothing on an empty input)."""
@@ -165,7 +222,7 @@ def _serve() -> int:
     if request["job"] != "plot_case":
         raise ValueError(f"unknown job {request['job']!r}")
     out_dir = pathlib.Path(request["out_dir"])
-    written = plots.plot_case(doc, out_dir)
+    written = _draw_at_once(plots.case_figures(doc), doc, out_dir)
     print(json.dumps({"written": [str(p.relative_to(out_dir)) for p in written]}))
     return 0
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from stagedrone_jax.io.writer import deferred_interrupts, save_figure
 
-__all__ = ["new_figure", "plot_case", "plot_uncertainty"]
+__all__ = ["case_figures", "new_figure", "plot_case", "plot_uncertainty"]
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, **subplots_kw):
@@ -34,9 +34,23 @@ def _save(fig, path: pathlib.Path) -> pathlib.Path:
 
 def plot_case(doc, out_dir) -> list[pathlib.Path]:
     """Required power vs time for the plotted stage counts (paper Figs 9, 12, 13) and total
-    battery mass vs stage count (Fig 10). Written atomically (temp file + rename)."""
+    battery mass vs stage count (Fig 10), and the Monte Carlo bands where the document has
+    them. Written atomically (temp file + rename)."""
     out_dir = pathlib.Path(out_dir)
-    written = []
+    return [draw(doc, out_dir) for draw in case_figures(doc)]
+
+
+def case_figures(doc) -> list:
+    """The figures :func:`plot_case` draws, in order, as functions ``draw(doc, out_dir) ->
+    path``: each draws and writes one figure and shares nothing with the others, so they can be
+    drawn in any order or at once (the figure worker draws them in parallel)."""
+    draws = [_power_vs_time, _battery_mass_vs_stages]
+    if doc.get("uncertainty"):
+        draws.append(_uncertainty_bands)
+    return draws
+
+
+def _power_vs_time(doc, out_dir: pathlib.Path) -> pathlib.Path:
     fig, ax = new_figure(figsize=(7, 4.2))
     best = doc["best"]["stages"]
     curves = dict(doc["power_vs_time"])
@@ -70,8 +84,10 @@ def plot_case(doc, out_dir) -> list[pathlib.Path]:
     ax.set_title(f"{doc['case']}: required power vs time")
     ax.grid(alpha=0.3)
     ax.legend()
-    written.append(_save(fig, out_dir / "power_vs_time.png"))
+    return _save(fig, out_dir / "power_vs_time.png")
 
+
+def _battery_mass_vs_stages(doc, out_dir: pathlib.Path) -> pathlib.Path:
     fig, ax = new_figure(figsize=(7, 4.2))
     counts = np.asarray(doc["stage_counts"])
     feas = np.asarray(doc["feasible"])
@@ -107,20 +123,20 @@ def plot_case(doc, out_dir) -> list[pathlib.Path]:
     ax.set_title(f"{doc['case']}: stage-count sweep")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    written.append(_save(fig, out_dir / "battery_mass_vs_stages.png"))
-    if doc.get("uncertainty"):
-        mc = doc["uncertainty"]
-        key = "endurance_min" if mc["quantity"] == "endurance_min" else "total_battery_mass_kg"
-        idx = {c: i for i, c in enumerate(doc["stage_counts"])}
-        nominal = {
-            "counts": mc["stage_counts"],
-            "values": [
-                np.nan if doc[key][idx[c]] is None else doc[key][idx[c]] for c in mc["stage_counts"]
-            ],
-        }
-        path = out_dir / "uncertainty_bands.png"
-        written.append(plot_uncertainty(mc, nominal, doc["case"], path))
-    return written
+    return _save(fig, out_dir / "battery_mass_vs_stages.png")
+
+
+def _uncertainty_bands(doc, out_dir: pathlib.Path) -> pathlib.Path:
+    mc = doc["uncertainty"]
+    key = "endurance_min" if mc["quantity"] == "endurance_min" else "total_battery_mass_kg"
+    idx = {c: i for i, c in enumerate(doc["stage_counts"])}
+    nominal = {
+        "counts": mc["stage_counts"],
+        "values": [
+            np.nan if doc[key][idx[c]] is None else doc[key][idx[c]] for c in mc["stage_counts"]
+        ],
+    }
+    return plot_uncertainty(mc, nominal, doc["case"], out_dir / "uncertainty_bands.png")
 
 
 def plot_uncertainty(mc: dict, nominal: dict | None, title: str, path) -> object:
