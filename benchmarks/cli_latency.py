@@ -18,7 +18,9 @@ The second sweep config is also run against a cache warmed only by the first con
 
 What the engine needs is measured apart, in-process (``--no-engine`` skips it):
 ``evaluate_sweep`` for the first sweep config, ``lower`` + ``compile`` vs the compiled run, with
-no cache and with the warm cache. Writes the JSON atomically and prints a Markdown table;
+no cache and with a cache that an untimed run of the same worker filled (the command's own
+warm cache would not serve it: the command compiles its stored program, whose module is not
+this direct lowering's). Writes the JSON atomically and prints a Markdown table;
 ``benchmarks/report.py`` puts a short form of it into RESULTS.md (``run.py --render``).
 """
 
@@ -324,17 +326,24 @@ def engine_worker(config: str, cache: str | None, repeats: int) -> dict:
     )
 
 
-def engine(config: str, warm_dir, timeout: float, log=print) -> dict:
+def engine(config: str, tmp: pathlib.Path, timeout: float, log=print) -> dict:
     out = {}
-    for label, cache in (("no_cache", None), ("warm_cache", warm_dir)):
-        if label == "warm_cache" and cache is None:
-            continue
+    warm = tmp / "engine_cache"
+    env = dict(os.environ)
+    env.pop("STAGEDRONE_CACHE_DIR", None)
+
+    def worker(cache):
         argv = [sys.executable, __file__, "--engine-worker", config]
         if cache:
             argv += ["--engine-cache", str(cache)]
-        env = dict(os.environ)
-        env.pop("STAGEDRONE_CACHE_DIR", None)
-        p = subprocess.run(argv, env=env, cwd=REPO, capture_output=True, text=True, timeout=timeout)
+        return subprocess.run(
+            argv, env=env, cwd=REPO, capture_output=True, text=True, timeout=timeout
+        )
+
+    for label, cache in (("no_cache", None), ("warm_cache", warm)):
+        if cache is not None:
+            worker(cache)  # untimed: fills the cache with this very program
+        p = worker(cache)
         if p.returncode != 0:
             log(f"  engine {config} {label}: FAILED\n{p.stderr[-2000:]}", flush=True)
             out[label] = dict(error=p.stderr[-500:])
@@ -540,7 +549,7 @@ def main(argv=None):
         doc["order"] = [c["name"] for c in cmds]
         first = SWEEP_CONFIGS[0]
         if not args.no_engine and f"sweep_{first}" in doc["commands"]:
-            doc["engine"] = engine(first, warm_dirs.get(f"sweep_{first}"), args.timeout)
+            doc["engine"] = engine(first, tmp, args.timeout)
     m["loadavg_end"] = list(os.getloadavg())
     m["sources_changed_during_run"] = source_stamp() != m["source_stamp"]
     doc["goals"] = evaluate_goals(doc["commands"])

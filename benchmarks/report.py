@@ -403,7 +403,11 @@ def cli_latency_table(out: dict, path) -> list[str]:
     eng = cli.get("engine") or {}
     nc, wc = eng.get("no_cache", {}), eng.get("warm_cache", {})
     if "compile_s" in nc:
-        warm = f", {fmt_s(wc['compile_s'])} from the warm cache" if "compile_s" in wc else ""
+        warm = (
+            f", {fmt_s(wc['compile_s'])} from a cache its own earlier run filled"
+            if "compile_s" in wc
+            else ""
+        )
         L += [
             "",
             f"Inside the command (`evaluate_sweep`, {nc['config']}, in-process, same run): "
