@@ -6,9 +6,9 @@ everything else a warm sweep does after importing JAX (both are single-threaded 
 command: it imports matplotlib on the other core while this process imports JAX and computes,
 draws a made-up sweep's figures into a temporary folder (matplotlib's first-use work: the
 mathtext parser, fonts, text caches), then waits for the document on its standard input and
-draws from the same JSON text that becomes ``sweep.json``. The figures are the ones
-:func:`~.plots.plot_case` draws in-process, byte for byte (tested), written atomically by the
-worker.
+draws from the same JSON text that becomes ``sweep.json``: the figures at once, all but the
+first in forked copies of itself (the command waits idle meanwhile). The figures are the ones
+:func:`~.plots.plot_case` draws in-process, byte for byte (tested), written atomically.
 
 Nothing depends on the worker: if it cannot start, dies or answers anything but the list of
 the files it wrote, the figures are drawn here as before (a worker that raised gives the same
