@@ -51,6 +51,7 @@ APC_R = 4.2 * 0.0254 / 2.0
 FM_CUT = 0.04  # C_T/sigma below which the FM comparison is not scored
 FIG = DOCS / "figures"
 NACA4412 = DATA / "xflr5_naca4412_ncrit6"
+LOWRE_N_CRIT = 2  # chosen in docs/lowre_transition.md (scripts/lowre_transition_study.py)
 
 hover_batch = jax.jit(jax.vmap(hover, in_axes=(0, None, 0, None, None)))
 hover_one = jax.jit(hover)
@@ -574,6 +575,10 @@ def _cl_at(alpha_deg, folder=DATA / "uiuc_da4002_9x6.75" / "sda1075_xfoil_ncrit9
 
 def _gap_da4002(case, res):
     b, s = res["baseline"], res["stall delay"]
+    lowre = polar_io.load_polar_csv(
+        DATA / "uiuc_da4002_9x6.75" / f"sda1075_neuralfoil_ncrit{LOWRE_N_CRIT}.csv"
+    )
+    t = static_errors(dataclasses.replace(case, polar=lowre), BemtOptions())
     half = len(case.exp) // 2
     alpha = np.degrees(b["alpha_st"][-1])
     r_R = np.asarray(case.rotor.r_R)
@@ -599,9 +604,26 @@ def _gap_da4002(case, res):
         "beyond). Snel's stall delay (an option) moves the mean errors to CT"
         f" {np.mean(s['dct']):+.1f} %, CP"
         f" {np.mean(s['dcp']):+.1f} % but leaves the",
-        "trend with rpm. This is the rotor the issue's target is meant for, and the"
-        " target is not met; the",
-        "low-Reynolds treatment the issue asks for is the place to look. Nothing was tuned.",
+        "trend with rpm. This is the rotor the issue's target is meant for, and with these"
+        " polars the target is not met.",
+        "",
+        "**Low-Reynolds treatment** ([lowre_transition.md](lowre_transition.md)). The same"
+        " section analysed by NeuralFoil",
+        f"at n_crit {LOWRE_N_CRIT} (earlier transition; the value chosen there from the rpm trend"
+        " of three rotors'",
+        "thrust errors, not from this rotor's level) gives mean"
+        f" |dCT| {np.mean(np.abs(t['dct'])):.1f} % (mean {np.mean(t['dct']):+.1f} %,"
+        f" {t['dct'][0]:+.1f} % at {case.exp[0, 0]:.0f} rpm,",
+        f"{t['dct'][-1]:+.1f} % at {case.exp[-1, 0]:.0f} rpm) and mean"
+        f" |dCP| {np.mean(np.abs(t['dcp'])):.1f} % (mean {np.mean(t['dcp']):+.1f} %): the"
+        " thrust target is "
+        + ("met" if np.mean(np.abs(t["dct"])) <= 8.0 else "not met")
+        + ", the power target "
+        + ("is met" if np.mean(np.abs(t["dcp"])) <= 12.0 else "is **not** met")
+        + ". Earlier transition also",
+        "removes the laminar bubble's drag, so the power, already low, falls further; the"
+        " power deficit is not",
+        "a transition effect. Nothing was tuned.",
     ]
 
 
