@@ -67,12 +67,17 @@ def _interrupted(exc: BaseException) -> bool:
     )
 
 
-def _resume_command(args, command: str, out: pathlib.Path) -> str:
-    """The exact command that continues this run: the same options, plus ``--resume``."""
+def _resume_command(args, command: str, out: pathlib.Path, *, resume: bool = True) -> str:
+    """The exact command that continues this run: the same options, plus ``--resume``; with
+    ``resume=False`` the command as it was given (``--resume`` / ``--force`` as they were)."""
     parts = ["stagedrone", *(["--no-cache"] if args.no_cache else []), command]
     if command == "optimize":
         parts.append(str(args.config))
-    parts += ["--out", str(out), "--resume"]
+    parts += ["--out", str(out)]
+    if resume or args.resume:
+        parts.append("--resume")
+    elif args.force:
+        parts.append("--force")
     if command == "reproduce":
         if args.max_stages is not None:
             parts += ["--max-stages", str(args.max_stages)]
@@ -82,6 +87,28 @@ def _resume_command(args, command: str, out: pathlib.Path) -> str:
     if args.no_progress:
         parts.append("--no-progress")
     return shlex.join(parts)
+
+
+def _interrupted_before_start(args, command: str, out: pathlib.Path) -> int:
+    """A Ctrl-C before the run wrote anything (imports, the config, the output checks): the
+    command as it was given is what continues it (``--resume`` would find no checkpoint)."""
+    print(
+        "stagedrone: interrupted before this run wrote anything; continue with: "
+        f"{_resume_command(args, command, out, resume=False)}",
+        file=sys.stderr,
+    )
+    return EXIT_INTERRUPTED
+
+
+def _interrupted_when_complete(out: pathlib.Path) -> int:
+    """A Ctrl-C after the run returned (releasing the folder, printing the summary): every
+    output is written, there is nothing to continue."""
+    print(
+        f"stagedrone: interrupted after the run was complete (every output in {out} is "
+        "written; nothing to continue)",
+        file=sys.stderr,
+    )
+    return EXIT_INTERRUPTED
 
 
 def _prepare_out(out: pathlib.Path, force: bool, names: list[str]) -> None:
@@ -421,7 +448,47 @@ SWEEP_OUTPUTS = (
 )
 
 
+def _resumable(args, command: str, run):
+    """Run a resumable command's ``run(args, out, complete, started)`` and say how a Ctrl-C
+    ended it: (exit code, None) when one did, (None, the run's result) otherwise.
+
+    ``run`` appends to ``started`` when its run begins (from there its own handler prints the
+    ``--resume`` command and it returns None) and, once its outputs are written, enters a
+    deferral of Ctrl-C on ``complete``, which is left only after the folder is released. So a
+    Ctrl-C before the run prints the command as given, and one after it says the run is
+    complete."""
+    out = pathlib.Path(args.out)
+    started: list[bool] = []
+    try:
+        with contextlib.ExitStack() as complete:
+            result = run(args, out, complete, started)
+    except BaseException as exc:
+        if not _interrupted(exc):
+            raise
+        if started:  # the run had returned: the Ctrl-C came as it released the folder
+            return _interrupted_when_complete(out), None
+        return _interrupted_before_start(args, command, out), None
+    if result is None:  # interrupted in the run: the resume command is printed
+        return EXIT_INTERRUPTED, None
+    from stagedrone_jax.io.writer import interrupt_requested
+
+    if interrupt_requested():
+        return _interrupted_when_complete(out), None
+    return None, result
+
+
 def cmd_reproduce(args) -> int:
+    code, path = _resumable(args, "reproduce", _reproduce)
+    if code is not None:
+        return code
+    print(f"wrote {path}")
+    return 0
+
+
+def _reproduce(args, out: pathlib.Path, complete: contextlib.ExitStack, started: list):
+    """cmd_reproduce's run: the report's path, or None when a Ctrl-C in the run ended it (the
+    resume command printed). Once the report is written, ``complete`` holds Ctrl-C back until
+    the caller has released the folder and reported."""
     _setup_jax(args)
     from stagedrone_jax.io.writer import deferred_interrupts
 
@@ -437,7 +504,6 @@ def cmd_reproduce(args) -> int:
             standard_sections,
         )
 
-    out = pathlib.Path(args.out)
     if args.resume and args.force:
         raise UserError("--resume and --force exclude each other (resume keeps what is there)")
     if args.resume and not (out / CHECKPOINT).is_file():  # before the lock makes a folder
@@ -458,6 +524,7 @@ def cmd_reproduce(args) -> int:
                     ) from None
                 raise
         try:
+            started.append(True)
             names = list(STANDARD_SECTIONS) if args.full else list(DEFAULT_SECTIONS)
             if args.cases_only:
                 names = []
@@ -477,9 +544,9 @@ def cmd_reproduce(args) -> int:
                 f"continue with: {_resume_command(args, 'reproduce', out)}",
                 file=sys.stderr,
             )
-            return 130
-    print(f"wrote {path}")
-    return 0
+            return None
+        complete.enter_context(deferred_interrupts(raise_after=False))
+    return path
 
 
 def cmd_fit_battery(args) -> int:
@@ -528,6 +595,28 @@ def cmd_init(args) -> int:
 
 
 def cmd_optimize(args) -> int:
+    code, result = _resumable(args, "optimize", _optimize)
+    if code is not None:
+        return code
+    out = pathlib.Path(args.out)
+    doc, output_names, before = result
+    key = doc["objective"]
+    for label in ("baseline", "free_allocation", "optimized", "grid_best"):
+        if label in doc:
+            e = doc[label]
+            print(f"{label:>16}: stages {e.get('stages')}, {key} {e.get(key)}")
+    print(f"optimizer at least as good as the grid: {doc['optimizer_beats_grid']}")
+    for name in output_names:
+        if (out / name).exists():
+            verb = "kept" if _stamp(out / name) == before[name] else "wrote"
+            print(f"{verb} {out / name}")
+    return 0
+
+
+def _optimize(args, out: pathlib.Path, complete: contextlib.ExitStack, started: list):
+    """cmd_optimize's run: (document, output names, their stamps before), or None when a
+    Ctrl-C in the run ended it (the resume command printed). Once the outputs are written,
+    ``complete`` holds Ctrl-C back until the caller has released the folder and reported."""
     _setup_jax(args)
     from stagedrone_jax.io.writer import deferred_interrupts
 
@@ -541,7 +630,6 @@ def cmd_optimize(args) -> int:
         from stagedrone_jax.io.config import load_config
 
     cfg = load_config(args.config)
-    out = pathlib.Path(args.out)
     if args.resume and args.force:
         raise UserError("--resume and --force exclude each other (--force starts over)")
     if cfg.rotor.geometry_file:
@@ -558,6 +646,7 @@ def cmd_optimize(args) -> int:
         elif not args.resume:
             _prepare_out(out, False, [*OUTPUT_NAMES, CHECKPOINT_NAME])
         try:
+            started.append(True)
             before = {n: _stamp(out / n) for n in OUTPUT_NAMES}
             doc = run_optimize(cfg, out, resume=args.resume, progress=not args.no_progress)
         except CheckpointError as exc:
@@ -575,18 +664,9 @@ def cmd_optimize(args) -> int:
                 f"{_resume_command(args, 'optimize', out)}",
                 file=sys.stderr,
             )
-            return 130
-    key = doc["objective"]
-    for label in ("baseline", "free_allocation", "optimized", "grid_best"):
-        if label in doc:
-            e = doc[label]
-            print(f"{label:>16}: stages {e.get('stages')}, {key} {e.get(key)}")
-    print(f"optimizer at least as good as the grid: {doc['optimizer_beats_grid']}")
-    for name in OUTPUT_NAMES:
-        if (out / name).exists():
-            verb = "kept" if _stamp(out / name) == before[name] else "wrote"
-            print(f"{verb} {out / name}")
-    return 0
+            return None
+        complete.enter_context(deferred_interrupts(raise_after=False))
+    return doc, OUTPUT_NAMES, before
 
 
 def _stamp(path: pathlib.Path):

@@ -4,10 +4,12 @@ user might write (a byte order mark, relative paths, control characters, huge va
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import hashlib
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -651,13 +653,19 @@ def _interrupt_at_random_moments_and_resume(tmp_path, driver, argv, command, rep
         interrupted += 1
         assert proc.returncode == 130, (delay_s, err)
         assert "Traceback" not in err and "Exception ignored" not in err, err
+        line = [ln for ln in err.splitlines() if "continue with: " in ln]
+        if "interrupted after the run was complete" in err:  # while it released the folder
+            assert not line, err
+            assert _files(out) == expected, delay_s
+            continue
         manifest = out / "manifest.json"  # an interrupted set claims at most its finished parts
         claims = json.loads(manifest.read_text())["files"] if manifest.exists() else {}
         assert report not in claims, claims
-        line = [ln for ln in err.splitlines() if "continue with: " in ln]
         assert len(line) == 1, err
         resume = shlex.split(line[0].split("continue with: ", 1)[1])
-        assert resume[:2] == ["stagedrone", command] and "--resume" in resume
+        assert resume[:2] == ["stagedrone", command], resume
+        # before the run wrote anything the command as given continues it; after, --resume
+        assert "--resume" in resume or "before this run wrote anything" in line[0], line
         again = subprocess.run(
             [sys.executable, "-c", driver, *resume[1:]],
             capture_output=True,
@@ -695,6 +703,63 @@ def test_sigint_at_random_moments_of_reproduce_resumes_byte_identically(tmp_path
         tmp_path, REPRODUCE_DRIVER, argv, "reproduce", "REPRODUCTION.md"
     )
     assert hit >= 2, delays
+
+
+@pytest.mark.parametrize("command", ["reproduce", "optimize"])
+def test_ctrl_c_before_the_run_prints_the_command_as_given(
+    command, small_cfg, tmp_path, monkeypatch, capsys
+):
+    """CI's random-moment test found optimize ended by a Ctrl-C in its imports with exit 130 and
+    no command to continue (the generic 'interrupted' line). Before the run has written
+    anything the command as it was given continues it: without --resume (reproduce refuses a
+    --resume with no checkpoint), with --force where it was given."""
+    from stagedrone_jax import cli
+
+    def ctrl_c_in_the_imports(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_setup_jax", ctrl_c_in_the_imports)
+    out = tmp_path / "o"
+    first = [command, *([str(small_cfg)] if command == "optimize" else []), "--out", str(out)]
+    for extra in ([], ["--force"]):
+        assert main([*first, "--no-progress", *extra]) == 130
+        err = capsys.readouterr().err
+        line = [ln for ln in err.splitlines() if "continue with: " in ln]
+        assert len(line) == 1 and "before this run wrote anything" in line[0], err
+        again = shlex.split(line[0].split("continue with: ", 1)[1])
+        assert again == ["stagedrone", *first, *extra, "--no-progress"], again
+        assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["reproduce", "optimize"])
+def test_ctrl_c_as_a_complete_run_releases_its_folder_says_it_is_complete(
+    command, small_cfg, tmp_path, monkeypatch, capsys
+):
+    """A Ctrl-C after the run returned (here: while the folder's lock is released) ends in exit
+    130 with a line saying every output is written, not a command that would redo the run."""
+    from stagedrone_jax import cli
+    from stagedrone_jax.app import optimize as optimize_app
+    from stagedrone_jax.app import reproduce as reproduce_app
+
+    out = tmp_path / "o"
+    if command == "reproduce":
+        monkeypatch.setattr(reproduce_app, "reproduce", lambda folder, **kw: folder / "R.md")
+        argv = ["reproduce", "--cases-only", "--no-progress"]
+    else:
+        doc = {"objective": "endurance_min", "optimizer_beats_grid": True}
+        monkeypatch.setattr(optimize_app, "run_optimize", lambda *a, **kw: doc)
+        argv = ["optimize", str(small_cfg), "--no-progress"]
+
+    @contextlib.contextmanager
+    def lock_released_by_ctrl_c(folder, name):
+        yield
+        os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(cli, "_locked_out", lock_released_by_ctrl_c)
+    assert main([*argv, "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted after the run was complete" in err, err
+    assert "continue with" not in err and "Traceback" not in err, err
 
 
 @pytest.mark.parametrize("command", ["reproduce", "optimize"])
