@@ -112,26 +112,34 @@ def _cheb_vander(u, degree: int):
 
 
 def _spd_solve(A, B):
-    """Solve ``A X = B`` for a small symmetric positive-definite ``A`` (n, n) by an unrolled
-    Cholesky factorisation in plain array operations.
+    """Solve ``A X = B`` for a small symmetric positive-definite ``A`` (n, n) by a Cholesky
+    factorisation in plain array operations, each of its three sweeps one bounded loop.
 
     Used instead of ``jnp.linalg.solve`` for the (degree+1)^2 normal equations of the fit: under
     ``vmap`` over designs that becomes a batched LAPACK ``getrf`` custom call whose parallel batch
     map deadlocked the jaxlib 0.10.2 CPU runtime on this 2-core machine (two CPU devices, 512+
     designs; one device, 4096 designs: every pool thread waiting in ``ParallelBatchMap``,
-    benchmarks/NOTES.md). n = 11 here: ~n^3/6 multiply-adds, negligible next to the BEMT."""
+    benchmarks/NOTES.md). n = 11 here: ~n^3/6 multiply-adds, negligible next to the BEMT. Loops
+    rather than the 3 n unrolled steps of differently shaped slices, which XLA compiled for
+    1.3-1.6 s (0.5 s as loops); the terms a step does not use are masked to zero."""
     n = A.shape[-1]
-    L = jnp.zeros_like(A)
-    for j in range(n):
-        col = A[j:, j] - L[j:, :j] @ L[j, :j]
-        L = L.at[j:, j].set(col / jnp.sqrt(col[0]))
-    Y = jnp.asarray(B)
-    for j in range(n):  # forward substitution, L Y = B
-        Y = Y.at[j].set((Y[j] - L[j, :j] @ Y[:j]) / L[j, j])
-    X = Y
-    for j in reversed(range(n)):  # back substitution, L^T X = Y
-        X = X.at[j].set((X[j] - L[j + 1 :, j] @ X[j + 1 :]) / L[j, j])
-    return X
+    idx = jnp.arange(n)
+
+    def factor(j, L):  # column j of L; the columns from j on are still zero
+        col = A[:, j] - jnp.where(idx < j, L, 0.0) @ jnp.where(idx < j, L[j], 0.0)
+        return L.at[:, j].set(jnp.where(idx >= j, col / jnp.sqrt(col[j]), 0.0))
+
+    L = jax.lax.fori_loop(0, n, factor, jnp.zeros_like(A))
+
+    def forward(j, Y):  # L Y = B
+        return Y.at[j].set((Y[j] - jnp.where(idx < j, L[j], 0.0) @ Y) / L[j, j])
+
+    def back(k, X):  # L^T X = Y
+        j = n - 1 - k
+        return X.at[j].set((X[j] - jnp.where(idx > j, L[:, j], 0.0) @ X) / L[j, j])
+
+    Y = jax.lax.fori_loop(0, n, forward, jnp.asarray(B))
+    return jax.lax.fori_loop(0, n, back, Y)
 
 
 def power_curve(
