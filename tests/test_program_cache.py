@@ -123,6 +123,55 @@ def test_off_is_a_plain_jit_and_writes_nothing(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+def _quick_model(x, scale, *, power: int):  # its own function: a jit cache of its own
+    return _model(x, scale, power=power)
+
+
+@pytest.mark.parametrize("stored", [True, False])
+def test_quick_compile_passes_its_options_stored_or_not(tmp_path, monkeypatch, stored):
+    """``quick_compile`` compiles with QUICK_COMPILE_OPTIONS on both paths (an option XLA does not
+    know makes that compile fail, and only that one), and its values are the optimised ones to
+    rounding."""
+    before = pc.folder()
+    pc.set_folder(tmp_path / "programs" if stored else None)
+    pc._LOADED.clear()
+    pc._JITTED.clear()
+    try:
+        x = jnp.linspace(0.0, 1.0, 7)
+        args, static = (x, 2.5), {"power": 3}
+        plain = pc.call("quick_model", _quick_model, args, static)
+        quick = pc.call("quick_model", _quick_model, args, static, quick_compile=True)
+        leaves = jax.tree_util.tree_leaves
+        for u, v in zip(leaves(quick), leaves(plain), strict=True):
+            np.testing.assert_allclose(np.asarray(u), np.asarray(v), rtol=1e-12, atol=0)
+        pc._LOADED.clear()
+        pc._JITTED.clear()
+        monkeypatch.setattr(pc, "QUICK_COMPILE_OPTIONS", {"xla_no_such_option": 1})
+        pc.call("quick_model", _quick_model, args, static)  # not quick: not affected
+        with pytest.raises(Exception, match="xla_no_such_option"):
+            pc.call("quick_model", _quick_model, args, static, quick_compile=True)
+    finally:
+        pc.set_folder(before)
+        pc._LOADED.clear()
+        pc._JITTED.clear()
+
+
+def test_quick_compile_gives_the_same_bits_with_and_without_a_folder(tmp_path):
+    x = jnp.linspace(0.0, 1.0, 7)
+    before = pc.folder()
+    outs = []
+    try:
+        for f in (None, tmp_path / "programs", tmp_path / "programs"):  # off, stored, loaded
+            pc.set_folder(f)
+            pc._LOADED.clear()
+            outs.append(pc.call("model", _model, (x, 2.5), {"power": 3}, quick_compile=True))
+    finally:
+        pc.set_folder(before)
+        pc._LOADED.clear()
+    _same(outs[0], outs[1])
+    _same(outs[0], outs[2])
+
+
 def _solve(a, b):
     return {"x": jnp.linalg.solve(a, b)}
 
@@ -194,3 +243,39 @@ def test_stored_programs_run_in_a_new_process_with_and_without_lapack(tmp_path):
         expected = ((2.0 * np.sin(np.linspace(0.0, 1.0, 5))) ** 2).tolist()
         np.testing.assert_allclose(run["model"], expected, rtol=1e-14)
     assert runs[1]["scipy_after_model"] is False  # loaded, not traced: no LAPACK set-up
+
+
+class _Called(Exception):
+    pass
+
+
+def _spy(calls):
+    def fake(name, fn, args, static, consts=(), *, quick_compile=False):
+        calls.append((name, quick_compile))
+        raise _Called
+
+    return fake
+
+
+def test_the_commands_sweep_is_compiled_quickly_and_the_rotor_points_are_not(monkeypatch):
+    """The commands' target-mode sweep of one design (app.case.stored_sweep) asks for
+    ``quick_compile``, the max-endurance sweep (an allocation solve per stage count) does not.
+    ``stagedrone rotor`` does not: its JSON carries every digit, which the unoptimised program
+    changes in the last ones (about 1e-15), and a rotor point compiles quickly anyway."""
+    from stagedrone_jax import cli
+    from stagedrone_jax._resources import CONFIGS_DIR
+    from stagedrone_jax.app import case
+    from stagedrone_jax.io.builders import build_models
+    from stagedrone_jax.io.config import load_config
+
+    calls: list = []
+    monkeypatch.setattr(pc, "call", _spy(calls))
+    cfg = load_config(CONFIGS_DIR / "paper_7kg.toml")
+    models = build_models(cfg)
+    with pytest.raises(_Called):
+        case.stored_sweep(models, 1.0, np.asarray([1]), mode="target", max_stages=3)
+    with pytest.raises(_Called):  # runs for 0.3-1 s: compiled as usual
+        case.stored_sweep(models, 0.0, np.asarray([1]), mode="max_endurance", max_stages=3)
+    # the command reports the spy's exception as an internal error, after the call is recorded
+    assert cli.main(["rotor", str(CONFIGS_DIR / "paper_7kg.toml"), "--rpm", "3000"]) != 0
+    assert calls == [("evaluate_sweep", True), ("evaluate_sweep", False), ("rotor_at_rpm", False)]

@@ -240,10 +240,21 @@ def run_case(cfg: Config, *, samples: int | None = None, seed: int | None = None
     return base
 
 
+def _quick_runner(name, fn, args, static):
+    return program_cache.call(name, fn, args, static, quick_compile=True)
+
+
 def stored_sweep(models, target_h, plot_counts, **kwargs):
     """:func:`~stagedrone_jax.analyses.case.evaluate_sweep` through the traced programs kept on
-    disk (:mod:`stagedrone_jax.io.program_cache`): how every sweep of the commands runs."""
-    return evaluate_sweep(models, target_h, plot_counts, runner=program_cache.call, **kwargs)
+    disk (:mod:`stagedrone_jax.io.program_cache`): how every sweep of the commands runs.
+
+    A target-mode sweep of one design runs for milliseconds and compiles for seconds, so it is
+    compiled for compile speed (``quick_compile``; its values agree with the optimised
+    program's to 1e-13). A max-endurance sweep optimises every stage count's allocation and runs
+    for 0.3-1 s, which the unoptimised program would make 2-4x longer: compiled as usual."""
+    quick = kwargs.get("mode") == "target"
+    runner = _quick_runner if quick else program_cache.call
+    return evaluate_sweep(models, target_h, plot_counts, runner=runner, **kwargs)
 
 
 #: what each rotor notice bit means, as a warning

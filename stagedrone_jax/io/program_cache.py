@@ -24,6 +24,13 @@ Outputs must be nested dicts and tuples of arrays (the caller converts modules t
 their fields and back, which keeps the leaves in the order ``jax.jit`` returns them, so the
 compiled program is the same one): those rebuild from the list of their key paths, stored beside
 the program, with no pickle.
+
+``quick_compile=True`` compiles a program with LLVM's optimisation off (XLA's CPU backend at
+optimisation level 0), for programs that run for milliseconds, so that their compile is what a
+user waits for: the sweep of one design compiles in 64-80 % of the time and runs 2-3x longer
+(paper_7kg 4.1 -> 3.3 s and 11.6 -> 30.6 ms; benchmarks/NOTES.md section 14). Its values differ
+from the optimised program's in the last bits (at most 7e-14 relative over the shipped configs);
+it is the same program with and without a folder, so results stay byte-identical either way.
 """
 
 from __future__ import annotations
@@ -41,8 +48,15 @@ from stagedrone_jax.io.writer import atomic_write_bytes
 __all__ = ["call", "folder", "set_folder"]
 
 _FOLDER: pathlib.Path | None = None
-_LOADED: dict[str, tuple] = {}  # key -> (jitted call of the program, out paths, uses LAPACK)
+_LOADED: dict[tuple, tuple] = {}  # (key, quick) -> (jitted program call, out paths, uses LAPACK)
 _MAGIC = b"stagedrone-program-v1\n"
+#: XLA compiler options of a ``quick_compile`` program (the persistent compilation cache keys
+#: executables by their options, so the two kinds never share an entry)
+QUICK_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0}
+
+
+def _options(quick: bool) -> dict | None:
+    return dict(QUICK_COMPILE_OPTIONS) if quick else None
 
 
 def set_folder(path: pathlib.Path | None) -> None:
@@ -141,7 +155,7 @@ def _notice(text: str) -> None:
     print(f"stagedrone: notice: {text}", file=sys.stderr)
 
 
-def _load(path: pathlib.Path, n_in: int):
+def _load(path: pathlib.Path, n_in: int, quick: bool = False):
     import jax
 
     blob = path.read_bytes()
@@ -156,7 +170,8 @@ def _load(path: pathlib.Path, n_in: int):
     exported = jax.export.deserialize(bytearray(body))
     if len(exported.in_avals) != n_in or len(exported.out_avals) != len(paths):
         raise ValueError("program does not fit the call")
-    return jax.jit(exported.call), paths, bool(meta.get("lapack", True))
+    jitted = jax.jit(exported.call, compiler_options=_options(quick))
+    return jitted, paths, bool(meta.get("lapack", True))
 
 
 #: a call of an external kernel in a module's text (``stablehlo.custom_call @lapack_dgetrf_ffi``,
@@ -206,7 +221,7 @@ def _store(path: pathlib.Path, body: bytes, paths, uses_lapack: bool) -> None:
     atomic_write_bytes(path, _MAGIC + json.dumps(meta).encode() + b"\n" + body)
 
 
-_JITTED: dict = {}  # (fn, constants digest, static names) -> jax.jit of fn with the constants
+_JITTED: dict = {}  # (fn, constants digest, static names, quick) -> jax.jit of fn, constants in
 
 
 def _constants_digest(consts) -> str:
@@ -223,16 +238,28 @@ def _constants_digest(consts) -> str:
     return h.hexdigest()
 
 
-def _jitted(fn, consts, digest, static_names):
+def _jitted(fn, consts, digest, static_names, quick: bool):
     import jax
 
-    key = (fn, digest, static_names)
+    key = (fn, digest, static_names, quick)
     if key not in _JITTED:
-        _JITTED[key] = jax.jit(functools.partial(fn, *consts), static_argnames=static_names)
+        _JITTED[key] = jax.jit(
+            functools.partial(fn, *consts),
+            static_argnames=static_names,
+            compiler_options=_options(quick),
+        )
     return _JITTED[key]
 
 
-def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
+def call(
+    name: str,
+    fn,
+    args: tuple,
+    static: dict,
+    consts: tuple = (),
+    *,
+    quick_compile: bool = False,
+):
     """``fn(*args, **static)`` compiled, through the program kept on disk for this key when
     there is one; without a folder, ``jax.jit(fn)`` as usual.
 
@@ -240,23 +267,24 @@ def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
     keyword arguments; ``name`` names the program in the key and the file name (one name per
     ``fn``); ``consts``: leading arguments of ``fn`` taken as constants of the program (closed
     over, as a caller's ``jax.jit(lambda ...)`` would, so XLA folds them), keyed by their
-    bytes."""
+    bytes; ``quick_compile``: compiled with :data:`QUICK_COMPILE_OPTIONS` (see the module
+    docstring), with and without a folder."""
     import jax
 
     digest = _constants_digest(consts) if consts else ""
     if _FOLDER is None:
-        return _jitted(fn, consts, digest, tuple(sorted(static)))(*args, **static)
+        return _jitted(fn, consts, digest, tuple(sorted(static)), quick_compile)(*args, **static)
     leaves, treedef = jax.tree_util.tree_flatten(args)
     key = _key(name, {**static, "constants": digest}, treedef, leaves)
-    hit = _LOADED.get(key)
+    hit = _LOADED.get((key, quick_compile))
     path = _FOLDER / f"{name}-{key[:32]}.prog"
     if hit is None and path.is_file():
         try:
-            hit = _load(path, len(leaves))
+            hit = _load(path, len(leaves), quick_compile)
         except Exception as exc:  # damaged, half-written, another version's: trace again
             _notice(f"a stored program could not be used ({path.name}: {exc}); tracing again")
     if hit is not None:
-        _LOADED[key] = hit
+        _LOADED[key, quick_compile] = hit
         return _run(hit, leaves)
     paths_box: list = []
 
@@ -270,7 +298,7 @@ def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
         exported = jax.export.export(jax.jit(flat))(*leaves)
     except Exception as exc:  # noqa: BLE001 - e.g. a primitive export cannot serialize
         _notice(f"{name}: no stored program ({type(exc).__name__}: {exc}); compiled as usual")
-        return _jitted(fn, consts, digest, tuple(sorted(static)))(*args, **static)
+        return _jitted(fn, consts, digest, tuple(sorted(static)), quick_compile)(*args, **static)
     paths = list(paths_box)
     uses_lapack = _uses_lapack(exported)
     try:
@@ -283,5 +311,6 @@ def call(name: str, fn, args: tuple, static: dict, consts: tuple = ()):
         exported = jax.export.deserialize(bytearray(body))
     except (ImportError, ValueError) as exc:  # no flatbuffers; OutputError (a ValueError)
         _notice(f"a traced program could not be stored ({exc}); the next run traces again")
-    _LOADED[key] = hit = (jax.jit(exported.call), paths, uses_lapack)
+    jitted = jax.jit(exported.call, compiler_options=_options(quick_compile))
+    _LOADED[key, quick_compile] = hit = (jitted, paths, uses_lapack)
     return _run(hit, leaves)
