@@ -413,7 +413,10 @@ def cli_latency_table(out: dict, path) -> list[str]:
             f"Inside the command (`evaluate_sweep`, {nc['config']}, in-process, same run): "
             f"imports {fmt_s(nc['import_s'])}, config + models {fmt_s(nc['config_and_models_s'])},"
             f" trace + lower {fmt_s(nc['lower_s'])} (not cached), compile "
-            f"{fmt_s(nc['compile_s'])}{warm}, run {fmt_s(nc['run_median_s'])}.",
+            f"{fmt_s(nc['compile_s'])}{warm}, run {fmt_s(nc['run_median_s'])}. This is the "
+            "library's program, optimised; the commands compile a target-mode sweep with XLA's "
+            "optimisation off, which compiles in 64-80 % of the time and runs 2-3x longer "
+            "(benchmarks/NOTES.md section 14).",
         ]
     return L + [""]
 
