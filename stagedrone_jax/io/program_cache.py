@@ -27,10 +27,11 @@ the program, with no pickle.
 
 ``quick_compile=True`` compiles a program with LLVM's optimisation off (XLA's CPU backend at
 optimisation level 0), for programs that run for milliseconds, so that their compile is what a
-user waits for: the sweep of one design compiles in 64-80 % of the time and runs 2-3x longer
-(paper_7kg 4.1 -> 3.3 s and 11.6 -> 30.6 ms; benchmarks/NOTES.md section 14). Its values differ
-from the optimised program's in the last bits (at most 7e-14 relative over the shipped configs);
-it is the same program with and without a folder, so results stay byte-identical either way.
+user waits for: a target-mode sweep of one design compiles in 64-80 % of the time and runs
+2-3x longer (paper_7kg 4.1 -> 3.3 s and 11.6 -> 30.6 ms; benchmarks/NOTES.md section 14). Its
+values differ from the optimised program's in the last bits (at most 7e-14 relative over the
+shipped configs); it is the same program with and without a folder, so results stay
+byte-identical either way.
 """
 
 from __future__ import annotations
