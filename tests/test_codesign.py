@@ -256,6 +256,32 @@ def test_bound_warning_names_the_variable_the_bound_and_the_config_key():
     assert optimize_app.bound_warnings(cfg, doc) == []
 
 
+def test_the_first_chunk_has_the_signature_of_the_rest():
+    """One compiled program serves every chunk of a phase: the initial state carries the types a
+    chunk returns (no weak types), so the first chunk is not a program of its own. A weakly typed
+    inf in it made `stagedrone optimize` trace and compile each phase's chunk twice (about 50 s
+    of a cold closure_7kg run)."""
+    from stagedrone_jax.analyses.codesign.optimizer import _run_chunk_leaves
+
+    problem = problem_from_config(CFG)
+    settings = cd.OptimizerSettings(n_starts=2, n_steps=20, chunk=10)
+
+    def avals(leaves):
+        return [(x.shape, x.dtype, x.weak_type) for x in map(jax.typeof, leaves)]
+
+    for fixed in (True, False):
+        state, n_lane = cd.initial_state(problem, settings, fixed)
+        out, _ = jax.eval_shape(
+            lambda p, s, n, fixed=fixed: _run_chunk_leaves(
+                p, s, n, settings=settings, fixed_design=fixed, n_steps=10
+            ),
+            problem,
+            state,
+            n_lane,
+        )
+        assert avals(jax.tree_util.tree_leaves(state)) == avals(out)
+
+
 def test_resume_after_interrupt_gives_the_same_result(optimize_run, tmp_path, monkeypatch, capsys):
     cfg_path, _, doc = optimize_run
     out = tmp_path / "out"

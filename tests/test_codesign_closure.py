@@ -241,3 +241,27 @@ def test_laws_out_of_range_names_each_flag_that_is_false():
     (line,) = optimize_app.parts_warnings(doc)
     assert "scaling laws for ESC, frame" in line
     assert optimize_app.parts_warnings({"optimized": {"parts": {"laws_out_of_range": []}}}) == []
+
+
+# 44 s: three programs of the closure problem compiled (slow step: issue 16)
+@pytest.mark.slow
+def test_lanes_and_parts_in_one_program_match_the_two_they_replace():
+    """`stagedrone optimize` reports each lane's evaluation and sized parts from one program
+    (evaluate_lanes_and_parts): the same values as evaluate_lanes and as sizing the parts on
+    their own (sized_vehicle), and None for a problem with given parts."""
+    problem = problem_from_config(_cfg())
+    dv = jnp.asarray([problem.baseline_vector(), 0.5 * (problem.lower + problem.upper)])
+    zz = jnp.zeros((2, N_MAX))
+    counts = jnp.asarray([1, 3])
+    evs, sized = cd.evaluate_lanes_and_parts(problem, dv, zz, counts)
+    ref = cd.evaluate_lanes(problem, dv, zz, counts)
+    for a, b in zip(jax.tree_util.tree_leaves(evs), jax.tree_util.tree_leaves(ref), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=0)
+    alone = jax.jit(jax.vmap(lambda v: cd.sized_vehicle(problem, v)[2]))(dv)
+    for field in ("parts_kg", "motors_kg", "frame_kg", "esc_power_W", "rpm_max"):
+        np.testing.assert_allclose(
+            np.asarray(getattr(sized, field)), np.asarray(getattr(alone, field)), rtol=1e-13
+        )
+    assert np.all(np.asarray(sized.parts_kg) > 0)
+    given = dataclasses.replace(problem, parts=None)
+    assert cd.evaluate_lanes_and_parts(given, dv[:, :4], zz, counts)[1] is None

@@ -63,6 +63,23 @@ def test_stored_program_gives_the_plain_jit_answer_and_is_reused(folder, capsys)
     assert len(list(folder.iterdir())) == 1  # the second call added nothing
 
 
+def test_a_program_fed_its_own_outputs_compiles_once(folder):
+    """A stored program's outputs are committed to the device; called again with them (a loop
+    over chunks) it must reuse its compiled executable, not lower and compile a second one."""
+
+    def step(x, n):
+        return {"x": 0.5 * x + n, "n": n + 1.0}
+
+    state = {"x": jnp.linspace(0.0, 1.0, 5), "n": jnp.zeros(())}  # uncommitted, as made
+    plain = state
+    for _ in range(3):
+        state = pc.call("step", step, (state["x"], state["n"]), {})
+        plain = jax.jit(step)(plain["x"], plain["n"])
+    [(jitted, _, _)] = pc._LOADED.values()
+    assert jitted._cache_size() == 1
+    _same(state, plain)
+
+
 def test_every_part_of_the_key_makes_a_new_program(folder, monkeypatch):
     x = jnp.linspace(0.0, 1.0, 7)
     pc.call("model", _model, (x, 2.5), {"power": 3})

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from stagedrone_jax.numerics.batching import map_in_batches
 from stagedrone_jax.numerics.checks import finite_nonnegative, require
 from stagedrone_jax.system.design import with_design
 from stagedrone_jax.system.models import Models, make_propulsion
@@ -120,7 +121,7 @@ def monte_carlo_arrays(
             fn = lambda n: max_endurance_mode(n, m.vehicle, prop, max_stages, 40, off)  # noqa: E731
         return jax.vmap(fn)(counts)
 
-    return jax.lax.map(one, samples, batch_size=batch_size)
+    return map_in_batches(one, samples, batch_size)
 
 
 def summarize_monte_carlo(values, status, counts, mode: str, target_min: float | None) -> dict:

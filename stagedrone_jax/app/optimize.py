@@ -29,12 +29,11 @@ from stagedrone_jax.analyses.codesign import (
     OptState,
     best_lane,
     best_per_stage_count,
-    evaluate_lanes,
+    evaluate_lanes_and_parts,
     grid_search,
     initial_state,
     n_multipliers,
     optimize,
-    sized_vehicle,
 )
 from stagedrone_jax.app.plots import new_figure
 from stagedrone_jax.io import program_cache
@@ -139,11 +138,6 @@ def _index(evs, i):
     return jax.tree_util.tree_map(lambda a: np.asarray(a)[i], evs)
 
 
-@jax.jit
-def _sized_parts(problem, design_vecs):
-    return jax.vmap(lambda v: sized_vehicle(problem, v)[2])(design_vecs)
-
-
 def parts_dict(sized_i) -> dict:
     """The parts sized for one design (scaled parts) as a JSON-able dict."""
     m = sized_i.motor
@@ -165,13 +159,14 @@ def parts_dict(sized_i) -> dict:
 
 def phase_entries(problem: CodesignProblem, design_vecs, logits, n_stages):
     """Evaluate I_max lanes (one per stage count) and return (per-I dicts, best index or -1)."""
-    evs = evaluate_lanes(problem, jnp.asarray(design_vecs), jnp.asarray(logits), n_stages)
+    evs, sized = evaluate_lanes_and_parts(
+        problem, jnp.asarray(design_vecs), jnp.asarray(logits), n_stages
+    )
     out = [
         entry_dict(problem, _index(evs, i), np.asarray(design_vecs)[i], int(n_stages[i]))
         for i in range(len(n_stages))
     ]
-    if problem.parts is not None:
-        sized = _sized_parts(problem, jnp.asarray(design_vecs))
+    if sized is not None:
         for i, e in enumerate(out):
             e["parts"] = parts_dict(_index(sized, i))
     feas = np.asarray(evs.feasible)
@@ -554,7 +549,8 @@ def exact_best(problem: CodesignProblem, result: CodesignResult, n_stages: int):
     limit the optimum touches by far more than the 1e-9 feasibility tolerance)."""
     dv, zz = per_stage_best(problem, result)
     counts = jnp.arange(1, problem.max_stages + 1)
-    evs = evaluate_lanes(problem, jnp.asarray(dv), jnp.asarray(zz), counts)  # phase_entries' shapes
+    # the program phase_entries runs, on its shapes: nothing more to compile
+    evs, _ = evaluate_lanes_and_parts(problem, jnp.asarray(dv), jnp.asarray(zz), counts)
     k = int(n_stages) - 1
     durations = np.asarray(evs.durations_h)[k, : int(n_stages)] * 60.0
     return [float(x) for x in dv[k]], [float(x) for x in durations]

@@ -209,7 +209,22 @@ def _lowered_without_lapack(uses_lapack: bool):
 def _run(hit, leaves):
     jitted, paths, uses_lapack = hit
     with _lowered_without_lapack(uses_lapack):
-        return _unflatten_out(paths, jitted(*leaves))
+        return _unflatten_out(paths, jitted(*_committed(leaves)))
+
+
+def _committed(leaves):
+    """The arguments placed on the default device, committed there as a stored program's own
+    outputs are. ``jax.jit`` lowers a program again for committed arguments after uncommitted
+    ones, and the module it lowers then is another entry of the compilation cache: a loop that
+    feeds a program its own outputs (the co-design's chunks) compiled it twice, and the second
+    compile of a cold closure_7kg optimize took 11-26 s per phase. Arguments already committed
+    are passed as they are."""
+    import jax
+
+    device = jax.devices()[0]
+    return [
+        x if isinstance(x, jax.Array) and x.committed else jax.device_put(x, device) for x in leaves
+    ]
 
 
 def _store(path: pathlib.Path, body: bytes, paths, uses_lapack: bool) -> None:

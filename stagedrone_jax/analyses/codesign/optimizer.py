@@ -21,8 +21,10 @@ from stagedrone_jax.analyses.codesign.problem import (
     design_of,
     design_propulsion,
     evaluate_vector,
+    evaluate_vector_and_parts,
     evaluate_with,
 )
+from stagedrone_jax.numerics.batching import map_in_batches
 
 # --------------------------------------------------------------------------------------------
 # Optimiser: an augmented Lagrangian with Adam inside, vmapped over (stage count, start)
@@ -181,18 +183,22 @@ def initial_state(problem: CodesignProblem, settings: OptimizerSettings, fixed_d
     params = (jnp.asarray(u), jnp.asarray(z))
     adam = jax.vmap(_optimizer(settings).init)(params)
     L = len(n_lane)
+    # every leaf typed as a chunk returns it (no weak types): the first chunk then has the same
+    # signature as the rest and one compiled program serves them all (a weakly typed inf here
+    # made the first chunk a program of its own, traced and compiled twice per phase)
+    dt = jnp.result_type(float)
     return (
         OptState(
             step=jnp.asarray(0, jnp.int32),
             u=params[0],
             z=params[1],
             adam=adam,
-            best_obj=jnp.full((L,), jnp.inf),
+            best_obj=jnp.full((L,), jnp.inf, dt),
             best_u=params[0],
             best_z=params[1],
-            lam=jnp.zeros((L, n_multipliers(problem))),
-            mu=jnp.full((L,), float(settings.mu_start)),
-            v_prev=jnp.full((L,), jnp.inf),
+            lam=jnp.zeros((L, n_multipliers(problem)), dt),
+            mu=jnp.full((L,), float(settings.mu_start), dt),
+            v_prev=jnp.full((L,), jnp.inf, dt),
         ),
         jnp.asarray(n_lane),
     )
@@ -417,7 +423,9 @@ def _grid_eval_plain(problem, designs, fractions, n_stages, *, batch):
 
         return jax.vmap(one_alloc)(fractions, n_stages)
 
-    return jax.lax.map(one_design, designs, batch_size=batch)
+    # one traced copy of the design's evaluation for every batch (243 = 3^5 designs do not
+    # fill batches of 64: jax.lax.map would trace and compile it twice)
+    return map_in_batches(one_design, designs, batch)
 
 
 _grid_eval = jax.jit(_grid_eval_plain, static_argnames=("batch",))
@@ -484,5 +492,15 @@ def logits_of_fractions(fractions) -> Array:
 @jax.jit
 def evaluate_lanes(problem, design_vecs, logits, n_stages):
     return jax.vmap(lambda v, z, n: evaluate_vector(problem, v, z, n))(
+        design_vecs, logits, n_stages
+    )
+
+
+@jax.jit
+def evaluate_lanes_and_parts(problem, design_vecs, logits, n_stages):
+    """(:func:`evaluate_lanes`, each lane's sized parts or None) in one program: the report of
+    ``stagedrone optimize`` needs both, and the parts sizing (a full-throttle rotor solve) is
+    the costliest piece of the program to trace and compile."""
+    return jax.vmap(lambda v, z, n: evaluate_vector_and_parts(problem, v, z, n))(
         design_vecs, logits, n_stages
     )

@@ -519,9 +519,15 @@ def evaluate(problem: CodesignProblem, design: PropDesign, logits, n_stages, bud
 
 def evaluate_vector(problem: CodesignProblem, vec, logits, n_stages, budget_kg=None):
     """Evaluate a design vector (``problem.design_names`` order) and an allocation."""
+    return evaluate_vector_and_parts(problem, vec, logits, n_stages, budget_kg)[0]
+
+
+def evaluate_vector_and_parts(problem: CodesignProblem, vec, logits, n_stages, budget_kg=None):
+    """(:func:`evaluate_vector`, the parts the design is sized for or None): a report needs
+    both, and one program computes them once."""
     vehicle, prop, sized = design_propulsion(problem, vec, budget_kg)
     frac, active = allocation_fractions(logits, n_stages)
-    return evaluate_with(problem, design_of(vec), vehicle, prop, frac, active, sized)
+    return evaluate_with(problem, design_of(vec), vehicle, prop, frac, active, sized), sized
 
 
 # --------------------------------------------------------------------------------------------
