@@ -442,3 +442,50 @@ def test_apc_4x2_with_swirl_matches_the_documented_error():
     assert abs(dct_s.mean() - APC_DOC_MEAN_DEV["CT_swirl"]) < 0.01, dct_s.mean()
     assert abs(dcp_s.mean() - APC_DOC_MEAN_DEV["CP_swirl"]) < 0.01, dcp_s.mean()
     assert np.all(ct_s < ct) and np.all(cp_s < cp)
+
+
+@pytest.mark.parametrize("batched", ["thrust", "design"])
+def test_vmap_batches_each_solver_loop_once(xfoil_polar, batched):
+    """Under vmap, JAX batches a loop's body again for every carry that starts unbatched and
+    comes out batched. The element solve's loops (the residual at the bracket ends, Illinois)
+    start from carries batched like their inputs, so each body is batched once: batching it
+    twice cost about 2.5 s of tracing per co-design program (benchmarks/NOTES.md section 15).
+    JAX internals: skipped if the hook moved."""
+    try:
+        from jax._src.interpreters import batching
+        from jax._src.lax.control_flow import loops
+
+        rule = batching.fancy_primitive_batchers[loops.scan_p]
+    except (ImportError, AttributeError, KeyError):
+        pytest.skip("JAX's scan batching rule is not where this test looks for it")
+    passes: dict = {}
+    original = batching.batch_jaxpr
+
+    def counting_rule(axis_data, args, dims, **params):
+        calls = [0]
+
+        def batch_jaxpr(*a, **k):
+            calls[0] += 1
+            return original(*a, **k)
+
+        loops.batching.batch_jaxpr = batch_jaxpr
+        try:
+            return rule(axis_data, args, dims, **params)
+        finally:
+            loops.batching.batch_jaxpr = original
+            info = params["jaxpr"].jaxpr.debug_info
+            where = str(info.func_src_info) if info is not None else "?"
+            passes.setdefault(where, set()).add(calls[0])
+
+    batching.fancy_primitive_batchers[loops.scan_p] = counting_rule
+    try:
+        if batched == "thrust":  # one rotor, a batch of speeds (the power curve's samples)
+            fn, xs = lambda t: _thrust_design(X0, t, xfoil_polar, DEFAULT), jnp.array([2.0, 8.0])
+        else:  # a batch of blades (the co-design's lanes)
+            fn, xs = lambda x: _thrust_design(x, 5.0, xfoil_polar, DEFAULT), jnp.stack([X0, X0])
+        jax.make_jaxpr(jax.vmap(lambda v: fn(v).power_W))(xs)
+    finally:
+        batching.fancy_primitive_batchers[loops.scan_p] = rule
+    solver = {k: v for k, v in passes.items() if "bemt.py" in k or "rootfind.py" in k}
+    assert any("end_value" in k for k in solver) and any("rootfind.py" in k for k in solver)
+    assert all(v == {1} for v in solver.values()), solver

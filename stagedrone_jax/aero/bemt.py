@@ -263,15 +263,18 @@ def _element(
 
     hi_ang = jnp.pi / 2 - 1e-3
     # the residual at 0+ (which side the root is on) and at both far ends, by one copy of the
-    # residual in a 3-step loop instead of three copies (compile time: benchmarks/NOTES.md 8)
+    # residual in a 3-step loop instead of three copies (compile time: benchmarks/NOTES.md 8).
+    # The zeros it starts from are batched like the blade angle and the speed (a where on
+    # them, folded by XLA): a loop carry that starts unbatched makes vmap batch the loop's
+    # body, the whole residual, twice (tests/test_bemt.py)
     ends = jnp.asarray([_EPS_ANGLE, -hi_ang, hi_ang], theta.dtype)
 
     def end_value(k, g):
         return g.at[k].set(residual(ends[k]))
 
-    g_eps, g_neg, g_pos = jax.lax.stop_gradient(
-        jax.lax.fori_loop(0, 3, end_value, jnp.zeros(3, theta.dtype))
-    )
+    batched_like = (theta == theta) & (re_scale == re_scale)
+    start = jnp.broadcast_to(jnp.where(batched_like, 0.0, 0.0), (3,)).astype(theta.dtype)
+    g_eps, g_neg, g_pos = jax.lax.stop_gradient(jax.lax.fori_loop(0, 3, end_value, start))
     positive = g_eps < 0.0
     lo = jnp.where(positive, _EPS_ANGLE, -hi_ang)
     hi = jnp.where(positive, hi_ang, _EPS_ANGLE)

@@ -54,7 +54,10 @@ def illinois(f: Callable, lo, hi, n_iter: int, f_lo=None, f_hi=None):
         fa_new = jnp.where(done, fc, fa_new)
         return a_new, b_new, fa_new, fb_new, side_new
 
-    state = (lo, hi, flo, fhi, jnp.zeros(jnp.shape(lo), jnp.int32))
+    # the side flag starts batched like the bracket (a where on it, folded by XLA): a loop
+    # carry that starts unbatched makes vmap batch the loop's body twice
+    side = jnp.where(bracketed, 0, 0).astype(jnp.int32)
+    state = (lo, hi, flo, fhi, side)
     a, b, fa, fb, _ = lax.fori_loop(0, n_iter, body, state)
     x = jnp.where(jnp.abs(fb) <= jnp.abs(fa), b, a)
     fallback = jnp.where(jnp.abs(flo) <= jnp.abs(fhi), lo, hi)
