@@ -333,7 +333,9 @@ def test_a_second_optimize_run_compiles_nothing(tmp_path):
         return sorted(p.name for p in cache.iterdir() if p.is_file())
 
     first = run(1)
-    assert len(list((cache / "programs").glob("codesign_chunk-*.prog"))) >= 2
+    # one phase (compare_allocation off): one chunk program serves all its chunks (the first
+    # chunk was a program of its own before 96d2e35)
+    assert len(list((cache / "programs").glob("codesign_chunk-*.prog"))) == 1
     assert run(2) == first
     assert (tmp_path / "out2" / "optimize.json").read_bytes() == (
         tmp_path / "out1" / "optimize.json"
